@@ -1,0 +1,1 @@
+"""RL algorithms: they receive a ``Batch`` and return namespaced float metrics; they never log."""

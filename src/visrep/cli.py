@@ -1,0 +1,58 @@
+"""``visrep`` command line. Each subcommand lives in its own module exposing
+``add_arguments(parser)`` and ``main(args) -> int``; this table wires them lazily."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from visrep import registry
+
+# subcommand -> (module, one-line help). Modules are imported only when their command runs,
+# except for building --help, which imports none of them.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("visrep.commands.train", "train an agent: visrep train [PRESET] [key=value ...] | --resume RUN_DIR"),
+    "eval": ("visrep.commands.evaluate", "evaluate a run's latest checkpoint: visrep eval RUN_DIR [episodes=N]"),
+    "list": ("visrep.commands.listing", "list presets, envs, agents, encoders, objectives"),
+    "doctor": ("visrep.commands.doctor", "check rendering backends, torch threads and bf16 support"),
+    "report": ("visrep.commands.report", "learning curves (mean ± std over seeds) and a table of final returns"),
+    "bench": ("visrep.commands.bench", "benchmarks printing JSON: visrep bench throughput|ppo --json"),
+    "collect": ("visrep.train.collect", "collect a frame dataset from a policy or a training run"),
+    "pretrain": ("visrep.train.pretrain", "pretrain an encoder with an objective on a frame dataset"),
+    "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    parser = argparse.ArgumentParser(prog="visrep", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.print_help()
+        return 0
+    name = argv[0]
+    if name not in COMMANDS:
+        from visrep.config import close_match_hint
+
+        print(f"visrep: unknown command '{name}'{close_match_hint(name, COMMANDS)}; "
+              f"choose one of: {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    module = registry.resolve(f"{COMMANDS[name][0]}:add_arguments").__module__
+    command_parser = argparse.ArgumentParser(prog=f"visrep {name}", description=COMMANDS[name][1])
+    registry.resolve(f"{module}:add_arguments")(command_parser)
+    args = command_parser.parse_args(argv[1:])
+    from visrep.config import ConfigError
+
+    try:
+        return int(registry.resolve(f"{module}:main")(args) or 0)
+    except ConfigError as err:
+        print(f"visrep {name}: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""CLI subcommands (thin: parse, then call into train/, analysis/, benchmarks)."""

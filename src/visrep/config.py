@@ -1,0 +1,286 @@
+"""Configuration: YAML presets (``yaml.safe_load``), strict ``key=value`` overrides, frozen dataclasses.
+
+A config is a tree: top-level run keys (``TrainConfig``) plus *sections*. A *named* section (``env``,
+``encoder``, ``agent``, ``objective``) picks its schema by its ``name`` key through ``visrep.registry``;
+a *fixed* section (``replay``, ``pretrain``, ...) always has the same schema. Every key is checked
+against its schema: an unknown key or a wrong value is a one-line ``ConfigError`` naming the fix.
+Runtime facts (observation shape, action space) are never written back into a config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import types
+import typing
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from visrep import registry
+
+
+class ConfigError(ValueError):
+    """A bad preset, key or value. Its message is one line that names the cause and the fix."""
+
+
+def close_match_hint(word: str, choices: typing.Iterable[str]) -> str:
+    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Top-level run keys. Budgets and intervals are in environment frames (action repeat included)."""
+
+    paradigm: Literal["off_policy", "on_policy"] = "off_policy"
+    seed: int = 1
+    device: str = "cpu"  # cpu | cuda | cuda:N | auto
+    precision: Literal["fp32", "bf16"] = "fp32"  # bf16 autocast for network passes (CPU and GPU)
+    channels_last: bool = False
+    frames: int = 100_000
+    seed_frames: int = 4_000  # random-policy frames before learning starts
+    update_every_steps: int = 1  # agent steps between updates
+    updates_per_step: int = 1
+    eval_every_frames: int = 10_000
+    eval_episodes: int = 10
+    checkpoint_every_frames: int = 50_000  # 0: only at the end (and on SIGINT/SIGTERM)
+    keep_checkpoints: int = 2
+    log_every_frames: int = 1_000
+    save_video: bool = False
+    tensorboard: bool = True
+    progress: bool = True
+    torch_threads: int = 0  # 0: leave torch's default
+    runs_dir: str = "runs"
+    run_name: str = ""  # default: the preset name
+    init_from: str = ""  # run dir (or checkpoint file) to initialise weights from
+    init_parts: str = "encoder,actor,critic"
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    capacity: int = 100_000  # transitions
+    n_step: int = 1
+    gamma: float = 0.99
+
+
+NAMED_SECTIONS = ("env", "encoder", "agent", "objective")
+# fixed sections: name -> "module:ConfigClass", resolved lazily
+FIXED_SECTIONS: dict[str, str] = {
+    "replay": "visrep.config:ReplayConfig",
+}
+DEFAULT_NAMES = {"env": "dmc", "encoder": "conv", "agent": "sac", "objective": "none"}
+
+
+class Config:
+    """Frozen view of a resolved config: ``cfg.seed``, ``cfg.agent.lr`` ... Use ``to_dict`` to save."""
+
+    __slots__ = ("_top", "_sections")
+
+    def __init__(self, top: TrainConfig, sections: dict[str, Any]):
+        object.__setattr__(self, "_top", top)
+        object.__setattr__(self, "_sections", dict(sections))
+
+    def __getattr__(self, key: str) -> Any:
+        sections = object.__getattribute__(self, "_sections")
+        if key in sections:
+            return sections[key]
+        return getattr(object.__getattribute__(self, "_top"), key)
+
+    def __setattr__(self, key: str, value: Any) -> None:
+        raise dataclasses.FrozenInstanceError(f"config is frozen; cannot set '{key}'")
+
+    def replace(self, **top_changes: Any) -> Config:
+        return Config(dataclasses.replace(self._top, **top_changes), self._sections)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self._top)
+        for name, section in self._sections.items():
+            out[name] = _section_to_dict(section)
+        return out
+
+
+def _section_to_dict(section: Any) -> dict[str, Any]:
+    data = dataclasses.asdict(section)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
+
+
+# ---------------------------------------------------------------- presets
+def preset_root() -> Path:
+    return Path(str(resources.files("visrep") / "presets"))
+
+
+def list_presets() -> list[str]:
+    root = preset_root()
+    return sorted(p.relative_to(root).with_suffix("").as_posix() for p in root.rglob("*.yaml"))
+
+
+def find_preset(name: str) -> Path:
+    """A preset by builtin name (``quick``, ``dmc/cartpole_swingup-drq`` or its unique basename) or path."""
+    path = Path(name)
+    if path.suffix in (".yaml", ".yml") and path.is_file():
+        return path
+    available = list_presets()
+    if name in available:
+        return preset_root() / f"{name}.yaml"
+    by_base = [p for p in available if p.rsplit("/", 1)[-1] == name]
+    if len(by_base) == 1:
+        return preset_root() / f"{by_base[0]}.yaml"
+    hint = close_match_hint(name, available + [p.rsplit("/", 1)[-1] for p in available])
+    raise ConfigError(f"unknown preset '{name}'{hint}; run `visrep list` to see presets, or pass a .yaml path")
+
+
+def read_preset(name: str, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Read a preset YAML, following ``base:`` (another preset) recursively."""
+    path = find_preset(name)
+    if str(path) in _seen:
+        raise ConfigError(f"preset '{name}' inherits from itself through 'base:'")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"preset {path} is not valid YAML: {str(err).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"preset {path} must be a mapping of keys, got {type(data).__name__}")
+    data.pop("description", None)
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    return _merge(read_preset(base, (*_seen, str(path))), data)
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            # switching a named section's schema drops the old schema's keys
+            if "name" in value and value["name"] != out[key].get("name"):
+                out[key] = dict(value)
+            else:
+                out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+# ---------------------------------------------------------------- overrides and validation
+def parse_overrides(items: typing.Sequence[str]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"override '{item}' must look like key=value (e.g. seed=3 or agent.lr=3e-4)")
+        try:
+            value = yaml.safe_load(raw) if raw != "" else ""
+        except yaml.YAMLError:
+            value = raw
+        node = tree
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override '{item}': '{part}' is not a section")
+        node[parts[-1]] = value
+    return tree
+
+
+def load(preset: str = "quick", overrides: typing.Sequence[str] = ()) -> Config:
+    """Resolve a preset plus ``key=value`` overrides into a frozen, validated Config."""
+    data = _merge(read_preset(preset), parse_overrides(overrides))
+    if not data.get("run_name"):
+        data["run_name"] = Path(preset).stem if preset.endswith((".yaml", ".yml")) else preset.replace("/", "-")
+    return from_dict(data)
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    data = dict(data)
+    sections: dict[str, Any] = {}
+    for section in NAMED_SECTIONS:
+        raw = dict(data.pop(section, None) or {})
+        name = str(raw.get("name", DEFAULT_NAMES[section]))
+        raw["name"] = name
+        sections[section] = build_dataclass(registry.config_class(section, name), raw, section)
+    for section, path in FIXED_SECTIONS.items():
+        raw = data.pop(section, None) or {}
+        sections[section] = build_dataclass(registry.resolve(path), raw, section)
+    top = build_dataclass(TrainConfig, data, "")
+    return Config(top, sections)
+
+
+def build_dataclass(cls: type, raw: dict[str, Any], where: str) -> Any:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"'{where}' must be a mapping of keys, got {raw!r}")
+    hints = typing.get_type_hints(cls)
+    valid = [f.name for f in dataclasses.fields(cls)]
+    prefix = f"{where}." if where else ""
+    known = valid + ([] if where else list(NAMED_SECTIONS) + list(FIXED_SECTIONS))
+    kwargs = {}
+    for key, value in raw.items():
+        if key not in valid:
+            raise ConfigError(
+                f"unknown key '{prefix}{key}'{close_match_hint(key, known)}; valid keys: {', '.join(valid)}"
+            )
+        kwargs[key] = coerce(value, hints[key], f"{prefix}{key}")
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"bad value in '{where or 'top level'}': {err}") from None
+
+
+def coerce(value: Any, hint: Any, key: str) -> Any:
+    """Check (and gently convert) ``value`` against a type hint; raise a one-line ConfigError."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{key}={value!r} is not valid; choose one of: {', '.join(map(str, args))}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return coerce(value, arg, key)
+            except ConfigError as err:
+                errors.append(str(err))
+        raise ConfigError(errors[0])
+    if origin is tuple:
+        if isinstance(value, (int, float, str)) and not isinstance(value, bool):
+            value = [value]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}={value!r} must be a list, e.g. {key}=[256,256]")
+        item = args[0] if args else Any
+        return tuple(coerce(v, item, key) for v in value)
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{key}={value!r} must be true or false")
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ConfigError(f"{key}={value!r} must be an integer")
+    if hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{key}={value!r} must be a number")
+    if hint is str:
+        if isinstance(value, (dict, list)):
+            raise ConfigError(f"{key}={value!r} must be a string")
+        return "" if value is None else str(value)
+    return value
+
+
+def save(cfg: Config, path: Path) -> None:
+    path.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))

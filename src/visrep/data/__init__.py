@@ -1,0 +1,1 @@
+"""visrep.data"""

@@ -1,0 +1,1 @@
+"""Representation objectives: losses plus the heads, projectors and EMA targets they own."""
