@@ -58,6 +58,15 @@ class TrainConfig:
     run_name: str = ""  # default: the preset name
     init_from: str = ""  # run dir (or checkpoint file) to initialise weights from
     init_parts: str = "encoder,actor,critic"
+    checkpoint_replay: bool = True  # store the replay buffer with each checkpoint (needed for exact resume)
+
+    def __post_init__(self):
+        for key in ("frames", "eval_every_frames", "update_every_steps", "updates_per_step", "keep_checkpoints"):
+            if getattr(self, key) <= 0:
+                raise ValueError(f"{key}={getattr(self, key)} must be positive")
+        for key in ("seed_frames", "eval_episodes", "checkpoint_every_frames", "torch_threads"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"{key}={getattr(self, key)} must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,160 @@
+"""DrQ-v2 (Yarats et al. 2021): deterministic actor with scheduled clipped exploration noise, n-step DDPG.
+
+Docs: docs/methods/drqv2.md. The encoder's head plays DrQ-v2's critic trunk (Linear, LayerNorm, tanh);
+the actor owns a fresh head on detached conv features. The conv encoder is not EMA'd (as in DrQ-v2);
+only the critic and its head have targets. n-step returns come from the replay buffer.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from visrep import augment as augmentations
+from visrep.agents.networks import TwinQ, mlp
+from visrep.agents.targets import soft_update_, td_target
+from visrep.types import Batch
+from visrep.utils import autocast
+
+
+@dataclass(frozen=True)
+class DrQv2Config:
+    """Defaults: DrQ-v2's easy/medium task settings (lr 1e-4, batch 256, tau 0.01, clip 0.3)."""
+
+    name: str = "drqv2"
+    batch_size: int = 256
+    hidden_dim: int = 1024
+    hidden_depth: int = 2
+    lr: float = 1e-4
+    critic_tau: float = 0.01
+    std_init: float = 1.0
+    std_final: float = 0.1
+    std_duration: int = 500_000  # agent steps of the linear exploration-noise schedule
+    std_clip: float = 0.3
+    augment: str = "shift"
+    augment_pad: int = 4
+
+    def __post_init__(self):
+        if self.augment not in augmentations.NAMES:
+            raise ValueError(f"agent.augment={self.augment!r}; choose one of: {', '.join(augmentations.NAMES)}")
+
+
+def scheduled_std(cfg: DrQv2Config, step: int) -> float:
+    """Linear decay from std_init to std_final over std_duration agent steps, then constant."""
+    mix = float(np.clip(step / max(cfg.std_duration, 1), 0.0, 1.0))
+    return (1.0 - mix) * cfg.std_init + mix * cfg.std_final
+
+
+def clipped_noise_action(mu: Tensor, std: float, clip: float | None) -> Tensor:
+    """mu + clip(N(0, std^2), -clip, clip), kept inside the action box [-1, 1]."""
+    noise = torch.randn_like(mu) * std
+    if clip is not None:
+        noise = noise.clamp(-clip, clip)
+    return (mu + noise).clamp(-1.0, 1.0)
+
+
+class DeterministicActor(nn.Module):
+    def __init__(self, head: nn.Module, repr_dim: int, action_dim: int, hidden_dim: int, hidden_depth: int):
+        super().__init__()
+        self.head = head
+        self.net = mlp(repr_dim, hidden_dim, action_dim, hidden_depth)
+
+    def forward(self, h: Tensor) -> Tensor:
+        return torch.tanh(self.net(self.head(h)).float())
+
+
+class DrQv2:
+    def __init__(self, cfg: DrQv2Config, encoder: nn.Module, obs_shape: tuple, action_space,
+                 device: torch.device, objective: nn.Module | None = None, precision: str = "fp32",
+                 channels_last: bool = False):
+        if objective is not None:
+            raise ValueError("drqv2 takes no auxiliary objective here; use agent.name=sac with objective.name=...")
+        self.cfg, self.device, self.precision = cfg, torch.device(device), precision
+        self.channels_last = channels_last and len(obs_shape) == 3
+        action_dim = int(np.prod(action_space.shape))
+        self.encoder = encoder.to(self.device)
+        if self.channels_last:
+            self.encoder.to(memory_format=torch.channels_last)
+        self.frozen = not any(p.requires_grad for p in encoder.parameters())
+        self.head_target = copy.deepcopy(self.encoder.head).requires_grad_(False)
+        self.critic = TwinQ(encoder.repr_dim, action_dim, cfg.hidden_dim, cfg.hidden_depth).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor = DeterministicActor(encoder.new_head(), encoder.repr_dim, action_dim, cfg.hidden_dim,
+                                        cfg.hidden_depth).to(self.device)
+        critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
+        self.critic_opt = torch.optim.Adam(critic_params, lr=cfg.lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.aug = augmentations.get(cfg.augment, pad=cfg.augment_pad)
+
+    def _trunk(self, obs: Tensor) -> Tensor:
+        if self.channels_last:
+            obs = obs.contiguous(memory_format=torch.channels_last)
+        with autocast(self.device, self.precision):
+            return self.encoder.encode_trunk(obs)
+
+    def _q(self, critic: nn.Module, head: nn.Module, h: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        with autocast(self.device, self.precision):
+            q1, q2 = critic(head(h), action)
+        return q1.float(), q2.float()
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        with autocast(self.device, self.precision):
+            mu = self.actor(self._trunk(obs_t))
+        action = mu if eval_mode else clipped_noise_action(mu, scheduled_std(self.cfg, step), None)
+        return action[0].float().cpu().numpy()
+
+    def update(self, batch: Batch, step: int) -> dict[str, float]:
+        """Augment, encode once, critic step (trains the encoder), actor on detached features, EMA."""
+        batch = batch.to(self.device)
+        std = scheduled_std(self.cfg, step)
+        with torch.no_grad():
+            next_h = self._trunk(self.aug(batch.next_obs))
+            with autocast(self.device, self.precision):
+                next_action = clipped_noise_action(self.actor(next_h), std, self.cfg.std_clip)
+            tq1, tq2 = self._q(self.critic_target, self.head_target, next_h, next_action)
+            target_q = td_target(batch.reward, batch.discount, torch.min(tq1, tq2))
+        with torch.no_grad() if self.frozen else torch.enable_grad():
+            h = self._trunk(self.aug(batch.obs))
+        q1, q2 = self._q(self.critic, self.encoder.head, h, batch.action)
+        critic_loss = ((q1 - target_q) ** 2).mean() + ((q2 - target_q) ** 2).mean()
+        _step(self.critic_opt, critic_loss)
+        h = h.detach()  # actor must not train the encoder
+        with autocast(self.device, self.precision):
+            action = clipped_noise_action(self.actor(h), std, self.cfg.std_clip)
+        aq1, aq2 = self._q(self.critic, self.encoder.head, h, action)
+        actor_loss = -torch.min(aq1, aq2).mean()
+        _step(self.actor_opt, actor_loss)
+        soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
+        soft_update_(self.head_target, self.encoder.head, self.cfg.critic_tau)
+        return {"critic/loss": critic_loss.item(), "critic/q": q1.mean().item(),
+                "critic/target_q": target_q.mean().item(), "actor/loss": actor_loss.item(), "actor/std": std}
+
+    def parts(self) -> dict[str, nn.Module]:
+        return {"encoder": self.encoder, "actor": self.actor, "critic": self.critic}
+
+    def state_dict(self) -> dict:
+        return {key: getattr(self, key).state_dict() for key in
+                ("encoder", "head_target", "critic", "critic_target", "actor", "critic_opt", "actor_opt")}
+
+    def load_state_dict(self, state: dict) -> None:
+        for key, value in state.items():
+            getattr(self, key).load_state_dict(value)
+
+
+def _step(opt: torch.optim.Optimizer, loss: Tensor) -> None:
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"non-finite loss {loss.item()}: lower agent.lr or try precision=fp32")
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+
+
+def make_drqv2(cfg: DrQv2Config, encoder: nn.Module, obs_shape: tuple, action_space, device,
+               objective: nn.Module | None = None, precision: str = "fp32", channels_last: bool = False) -> DrQv2:
+    return DrQv2(cfg, encoder, obs_shape, action_space, device, objective, precision, channels_last)

@@ -1,0 +1,80 @@
+"""Actor / critic heads shared by the agents (MLPs on encoder features)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+def orthogonal_init_(module: nn.Module) -> None:
+    """Orthogonal weights, zero bias for Linear layers (SAC-AE appendix)."""
+    if isinstance(module, nn.Linear):
+        nn.init.orthogonal_(module.weight)
+        if module.bias is not None:
+            nn.init.zeros_(module.bias)
+
+
+def mlp(in_dim: int, hidden_dim: int, out_dim: int, hidden_depth: int) -> nn.Sequential:
+    """``hidden_depth`` ReLU hidden layers then a linear output (3-layer MLP for depth 2)."""
+    layers: list[nn.Module] = []
+    dim = in_dim
+    for _ in range(hidden_depth):
+        layers += [nn.Linear(dim, hidden_dim), nn.ReLU(inplace=True)]
+        dim = hidden_dim
+    layers.append(nn.Linear(dim, out_dim))
+    net = nn.Sequential(*layers)
+    net.apply(orthogonal_init_)
+    return net
+
+
+class TwinQ(nn.Module):
+    """Two independent Q(z, a) MLPs (clipped double Q-learning)."""
+
+    def __init__(self, repr_dim: int, action_dim: int, hidden_dim: int, hidden_depth: int):
+        super().__init__()
+        self.q1 = mlp(repr_dim + action_dim, hidden_dim, 1, hidden_depth)
+        self.q2 = mlp(repr_dim + action_dim, hidden_dim, 1, hidden_depth)
+
+    def forward(self, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        za = torch.cat([z, action], dim=-1)
+        return self.q1(za), self.q2(za)
+
+
+class SquashedGaussianActor(nn.Module):
+    """tanh-squashed diagonal Gaussian policy; log std mapped into [log_std_min, log_std_max]."""
+
+    def __init__(self, head: nn.Module, repr_dim: int, action_dim: int, hidden_dim: int,
+                 hidden_depth: int, log_std_min: float, log_std_max: float):
+        super().__init__()
+        self.head = head  # the actor's own projection of (detached) trunk features, or Identity
+        self.net = mlp(repr_dim, hidden_dim, 2 * action_dim, hidden_depth)
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def forward(self, h: Tensor) -> tuple[Tensor, Tensor]:
+        mu, log_std = self.net(self.head(h)).float().chunk(2, dim=-1)
+        log_std = torch.tanh(log_std)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
+        return mu, log_std
+
+    def sample(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Returns (tanh(sample), log_prob (B,1), tanh(mean)) with the tanh change of variables."""
+        mu, log_std = self(h)
+        std = log_std.exp()
+        noise = torch.randn_like(mu)
+        pre_tanh = mu + noise * std
+        action = torch.tanh(pre_tanh)
+        log_prob = squashed_gaussian_log_prob(noise, log_std, pre_tanh)
+        return action, log_prob, torch.tanh(mu)
+
+
+def squashed_gaussian_log_prob(noise: Tensor, log_std: Tensor, pre_tanh: Tensor) -> Tensor:
+    """log N(u; mu, std) - sum log(1 - tanh(u)^2), summed over action dims -> (B, 1).
+
+    ``noise`` is (u - mu) / std. The tanh correction uses the stable form
+    log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)).
+    """
+    gaussian = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
+    correction = (2 * (math.log(2) - pre_tanh - nn.functional.softplus(-2 * pre_tanh))).sum(-1, keepdim=True)
+    return gaussian - correction

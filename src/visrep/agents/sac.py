@@ -1,0 +1,258 @@
+"""SAC from pixels or states, with DrQ, RAD, SVEA and auxiliary objectives by composition.
+
+Docs: docs/methods/sac.md. Haarnoja et al. 2018 (SAC); Yarats et al. 2019 (SAC-AE: encoder trained by the
+critic, actor on detached features, encoder target EMA); Kostrikov et al. 2020 (DrQ: random shift, target
+averaged over K and Q loss over M augmentations); Hansen et al. 2021 (SVEA, task-adaptation study Eq. 10).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from visrep import augment as augmentations
+from visrep.agents.networks import SquashedGaussianActor, TwinQ
+from visrep.agents.targets import soft_update_, td_target
+from visrep.types import Batch
+from visrep.utils import autocast
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Defaults: the task-adaptation study's appendix table (pixel SAC / SAC+AE)."""
+
+    name: str = "sac"
+    batch_size: int = 128
+    hidden_dim: int = 1024
+    hidden_depth: int = 2
+    critic_lr: float = 1e-3
+    actor_lr: float = 1e-3
+    alpha_lr: float = 1e-4
+    alpha_beta1: float = 0.5
+    init_temperature: float = 0.1
+    target_entropy: float | None = None  # None: -|A|
+    critic_tau: float = 0.01
+    encoder_tau: float = 0.05
+    critic_target_update_every: int = 2
+    actor_update_every: int = 2
+    log_std_min: float = -10.0
+    log_std_max: float = 2.0
+    actor_head: str = "own"  # own: the actor projects detached trunk features itself (SAC-AE); shared
+    augment: str = "none"  # none | shift (DrQ) | crop | resized_crop | translate (RAD) | conv | overlay
+    augment_pad: int = 4
+    k_target: int = 1  # DrQ K: target Q averaged over K augmentations of next_obs
+    m_q: int = 1  # DrQ M: critic loss averaged over M augmentations of obs
+    svea: bool = False  # SVEA: Q on [s, tau(s)] against unaugmented-next targets (Eq. 10)
+    svea_alpha: float = 0.5
+    svea_beta: float = 0.5
+    svea_augment: str = "conv"
+    aux_weight: float = 1.0  # weight of the objective's loss added to the critic loss
+    grad_clip: float = 0.0  # 0: off
+
+    def __post_init__(self):
+        if self.actor_head not in ("own", "shared"):
+            raise ValueError(f"agent.actor_head={self.actor_head!r}; choose own or shared")
+        if self.k_target < 1 or self.m_q < 1:
+            raise ValueError("agent.k_target and agent.m_q must be >= 1")
+        for key in ("augment", "svea_augment"):
+            if getattr(self, key) not in augmentations.NAMES:
+                raise ValueError(f"agent.{key}={getattr(self, key)!r}; choose one of: {', '.join(augmentations.NAMES)}")
+
+
+def encoder_frozen(encoder: nn.Module) -> bool:
+    return not any(p.requires_grad for p in encoder.parameters())
+
+
+class SAC:
+    """Soft actor-critic with a critic-trained encoder. See ``update`` for the order of operations."""
+
+    def __init__(self, cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space,
+                 device: torch.device, objective: nn.Module | None = None, precision: str = "fp32",
+                 channels_last: bool = False):
+        self.cfg, self.device, self.precision = cfg, torch.device(device), precision
+        self.action_dim = int(np.prod(action_space.shape))
+        self.channels_last = channels_last and len(obs_shape) == 3
+        self.encoder = encoder.to(self.device)
+        self.frozen = encoder_frozen(encoder)
+        self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
+        self.critic = TwinQ(encoder.repr_dim, self.action_dim, cfg.hidden_dim, cfg.hidden_depth).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        actor_head = encoder.new_head() if cfg.actor_head == "own" else nn.Identity()
+        self.actor = SquashedGaussianActor(actor_head, encoder.repr_dim, self.action_dim, cfg.hidden_dim,
+                                           cfg.hidden_depth, cfg.log_std_min, cfg.log_std_max).to(self.device)
+        self.log_alpha = torch.tensor(float(np.log(cfg.init_temperature)), device=self.device, requires_grad=True)
+        self.target_entropy = -float(self.action_dim) if cfg.target_entropy is None else cfg.target_entropy
+        self.objective = objective.to(self.device) if objective is not None else None
+        if self.channels_last:
+            for module in (self.encoder, self.encoder_target):
+                module.to(memory_format=torch.channels_last)
+        critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
+        self.critic_opt = torch.optim.Adam(critic_params, lr=cfg.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
+        self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
+        self.aug = augmentations.get(cfg.augment, pad=cfg.augment_pad)
+        self.svea_aug = augmentations.get(cfg.svea_augment, pad=cfg.augment_pad)
+
+    @property
+    def alpha(self) -> Tensor:
+        return self.log_alpha.exp()
+
+    def _prep(self, obs: Tensor) -> Tensor:
+        return obs.contiguous(memory_format=torch.channels_last) if self.channels_last else obs
+
+    def _trunk(self, encoder: nn.Module, obs: Tensor) -> Tensor:
+        with autocast(self.device, self.precision):
+            return encoder.encode_trunk(self._prep(obs))
+
+    def _features(self, encoder: nn.Module, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """(trunk features h, projected features z) in one encoder pass."""
+        with autocast(self.device, self.precision):
+            h = encoder.encode_trunk(self._prep(obs))
+            return h, encoder.head(h).float()
+
+    def _actor_input(self, h: Tensor) -> Tensor:
+        """The actor sees trunk features through its own head, or the critic's projection, detached."""
+        if self.cfg.actor_head == "own":
+            return h
+        with autocast(self.device, self.precision):
+            return self.encoder.head(h).float().detach()
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
+        obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        with autocast(self.device, self.precision):
+            h = self._actor_input(self._trunk(self.encoder, obs_t))
+            if eval_mode:  # the policy mean, drawing no random numbers
+                action = torch.tanh(self.actor(h)[0])
+            else:
+                action = self.actor.sample(h)[0]
+        return action[0].float().cpu().numpy()
+
+    def update(self, batch: Batch, step: int) -> dict[str, float]:
+        """Augment, encode once, critic (+ objective) step, actor/alpha on detached features, EMA targets."""
+        batch = batch.to(self.device)
+        metrics, h = self._update_critic(batch)
+        if step % self.cfg.actor_update_every == 0:
+            metrics.update(self._update_actor_and_alpha(h.detach()))  # actor must not train the encoder
+        if step % self.cfg.critic_target_update_every == 0:
+            soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
+            soft_update_(self.encoder_target, self.encoder, self.cfg.encoder_tau)
+        return metrics
+
+    @torch.no_grad()
+    def _target_q(self, batch: Batch) -> Tensor:
+        """r + discount * (min target Q - alpha log pi), averaged over K augmented next observations."""
+        k, size = self.cfg.k_target, len(batch)
+        next_obs = self.aug(_repeat(batch.next_obs, k))
+        with autocast(self.device, self.precision):
+            next_action, next_log_prob, _ = self.actor.sample(self._actor_input(self._trunk(self.encoder, next_obs)))
+        _, next_z = self._features(self.encoder_target, next_obs)
+        tq1, tq2 = self._q_net(self.critic_target, next_z, next_action)
+        next_v = (torch.min(tq1, tq2) - self.alpha.detach() * next_log_prob).view(k, size, 1).mean(0)
+        return td_target(batch.reward, batch.discount, next_v)
+
+    def _update_critic(self, batch: Batch) -> tuple[dict[str, float], Tensor]:
+        cfg, size = self.cfg, len(batch)
+        target_q = self._target_q(batch)
+        obs = self.aug(_repeat(batch.obs, cfg.m_q))
+        weights = [1.0 / cfg.m_q] * cfg.m_q  # DrQ: mean over M augmentations
+        if cfg.svea:  # Eq. 10: both streams regress on the same unaugmented-next target
+            obs = torch.cat([obs[:size], self.svea_aug(obs[:size])])
+            weights = [cfg.svea_alpha, cfg.svea_beta]
+        with torch.no_grad() if self.frozen else torch.enable_grad():
+            h, z = self._features(self.encoder, obs)
+        q1, q2 = self._q_net(self.critic, z, batch.action.repeat(len(weights), 1))
+        w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
+        target = target_q.repeat(len(weights), 1)
+        critic_loss = (w * ((q1 - target) ** 2 + (q2 - target) ** 2)).sum() / size
+        loss = critic_loss
+        metrics = {"critic/loss": critic_loss.item(), "critic/q": q1[:size].mean().item(),
+                   "critic/target_q": target_q.mean().item()}
+        if self.objective is not None:
+            aux_loss, aux_metrics = self.objective.loss(self.encoder, batch, z=z[:size])
+            loss = loss + cfg.aux_weight * aux_loss
+            metrics.update(aux_metrics)
+        self._step([self.critic_opt, self.objective_opt], loss)
+        if self.objective is not None:
+            self.objective.after_update(self.encoder)
+        return metrics, h[:size]
+
+    def _q_net(self, critic: nn.Module, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        with autocast(self.device, self.precision):
+            q1, q2 = critic(z, action)
+        return q1.float(), q2.float()
+
+    def _update_actor_and_alpha(self, h: Tensor) -> dict[str, float]:
+        with torch.no_grad(), autocast(self.device, self.precision):
+            z = self.encoder.head(h).float()  # the critic's view of the state, no gradient to it
+        with autocast(self.device, self.precision):
+            action, log_prob, _ = self.actor.sample(self._actor_input(h))
+        q1, q2 = self._q_net(self.critic, z, action)
+        actor_loss = (self.alpha.detach() * log_prob - torch.min(q1, q2)).mean()
+        self._step([self.actor_opt], actor_loss)
+        alpha_loss = (self.alpha * (-log_prob.detach() - self.target_entropy)).mean()
+        self._step([self.alpha_opt], alpha_loss)
+        return {"actor/loss": actor_loss.item(), "actor/entropy": -log_prob.mean().item(),
+                "alpha/value": self.alpha.item(), "alpha/loss": alpha_loss.item()}
+
+    def _step(self, optimizers: list, loss: Tensor) -> None:
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite loss {loss.item()}: lower the learning rates or try precision=fp32")
+        for opt in optimizers:
+            if opt is not None:
+                opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.grad_clip > 0:
+            for opt in optimizers:
+                if opt is not None:
+                    params = [p for g in opt.param_groups for p in g["params"]]
+                    torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
+        for opt in optimizers:
+            if opt is not None:
+                opt.step()
+
+    # ------------------------------------------------------------------ persistence
+    def parts(self) -> dict[str, nn.Module]:
+        parts = {"encoder": self.encoder, "actor": self.actor, "critic": self.critic}
+        if self.objective is not None:
+            parts["objective"] = self.objective
+        return parts
+
+    def state_dict(self) -> dict:
+        state = {
+            "encoder": self.encoder.state_dict(), "encoder_target": self.encoder_target.state_dict(),
+            "critic": self.critic.state_dict(), "critic_target": self.critic_target.state_dict(),
+            "actor": self.actor.state_dict(), "log_alpha": self.log_alpha.detach().clone(),
+            "critic_opt": self.critic_opt.state_dict(), "actor_opt": self.actor_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+        }
+        if self.objective is not None:
+            state["objective"] = self.objective.state_dict()
+            state["objective_opt"] = self.objective_opt.state_dict() if self.objective_opt else {}
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        for key in ("encoder", "encoder_target", "critic", "critic_target", "actor"):
+            getattr(self, key).load_state_dict(state[key])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        for key in ("critic_opt", "actor_opt", "alpha_opt"):
+            getattr(self, key).load_state_dict(state[key])
+        if self.objective is not None:
+            self.objective.load_state_dict(state["objective"])
+            if self.objective_opt is not None:
+                self.objective_opt.load_state_dict(state["objective_opt"])
+
+
+def make_sac(cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,
+             objective: nn.Module | None = None, precision: str = "fp32", channels_last: bool = False) -> SAC:
+    return SAC(cfg, encoder, obs_shape, action_space, device, objective, precision, channels_last)
+
+
+def _repeat(x: Tensor, times: int) -> Tensor:
+    return x if times == 1 else x.repeat(times, *[1] * (x.dim() - 1))

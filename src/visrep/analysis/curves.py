@@ -1,0 +1,91 @@
+"""Learning curves over seeds: group run dirs by experiment, align on frames, mean ± std, final table."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from visrep.log import read_csv
+
+
+def find_runs(paths: list[Path]) -> list[Path]:
+    """Run dirs (folders holding eval.csv) under each path, sorted."""
+    found: set[Path] = set()
+    for path in paths:
+        path = Path(path)
+        if (path / "eval.csv").is_file():
+            found.add(path)
+        elif path.is_dir():
+            found.update(p.parent for p in path.rglob("eval.csv"))
+        else:
+            raise FileNotFoundError(f"{path} is neither a run dir nor a folder of run dirs")
+    return sorted(found)
+
+
+def experiment_name(run_dir: Path) -> str:
+    import yaml
+
+    cfg_path = run_dir / "config.yaml"
+    if cfg_path.is_file():
+        data = yaml.safe_load(cfg_path.read_text()) or {}
+        if data.get("run_name"):
+            return str(data["run_name"])
+    return run_dir.parent.parent.name
+
+
+def group_runs(runs: list[Path]) -> dict[str, list[Path]]:
+    groups: dict[str, list[Path]] = defaultdict(list)
+    for run in runs:
+        groups[experiment_name(run)].append(run)
+    return dict(groups)
+
+
+def eval_curve(run_dir: Path, metric: str = "return_mean") -> tuple[np.ndarray, np.ndarray]:
+    rows = read_csv(run_dir / "eval.csv")
+    frames = np.array([float(r["frame"]) for r in rows])
+    values = np.array([float(r[metric]) for r in rows])
+    return frames, values
+
+
+def aggregate(runs: list[Path], metric: str = "return_mean") -> dict:
+    """Mean and std over seeds on the frames every run has evaluated (the common prefix)."""
+    curves = [eval_curve(r, metric) for r in runs]
+    length = min(len(f) for f, _ in curves)
+    frames = curves[0][0][:length]
+    values = np.stack([v[:length] for _, v in curves])
+    finals = np.array([v[-1] for _, v in curves])
+    return {"frames": frames, "mean": values.mean(0), "std": values.std(0), "seeds": len(runs),
+            "final_mean": float(finals.mean()), "final_std": float(finals.std()),
+            "final_frames": [int(f[-1]) for f, _ in curves]}
+
+
+def plot(groups: dict[str, dict], out: Path, title: str = "") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    for name, agg in groups.items():
+        ax.plot(agg["frames"], agg["mean"], label=f"{name} (n={agg['seeds']})")
+        ax.fill_between(agg["frames"], agg["mean"] - agg["std"], agg["mean"] + agg["std"], alpha=0.2)
+    ax.set_xlabel("environment frames")
+    ax.set_ylabel("eval return (mean ± std over seeds)")
+    if title:
+        ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def markdown_table(groups: dict[str, dict]) -> str:
+    lines = ["| experiment | seeds | final frames | final return (mean ± std) |", "|---|---|---|---|"]
+    for name, agg in groups.items():
+        frames = sorted(set(agg["final_frames"]))
+        lines.append(f"| {name} | {agg['seeds']} | {', '.join(map(str, frames))} | "
+                     f"{agg['final_mean']:.1f} ± {agg['final_std']:.1f} |")
+    return "\n".join(lines) + "\n"

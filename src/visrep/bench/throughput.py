@@ -1,0 +1,109 @@
+"""Pixel-RL throughput: replay memory, render speed, update speed fp32 vs fast, achieved GFLOP/s.
+
+``visrep bench throughput --json``. Everything is measured in this run, side by side, on this machine.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+
+def replay_memory(frame_shape=(3, 84, 84), frame_stack: int = 3, capacity: int = 10_000) -> dict:
+    from visrep.data.replay import ReplayBuffer, naive_bytes_per_transition
+
+    buffer = ReplayBuffer(capacity, frame_shape, frame_stack, (6,))
+    return {"replay_bytes_per_transition": buffer.nbytes / capacity,
+            "naive_bytes_per_transition": naive_bytes_per_transition(frame_shape, frame_stack, (6,)),
+            "frame_bytes": int(np.prod(frame_shape))}
+
+
+def render_fps(task: str = "cartpole_swingup", steps: int = 60) -> dict:
+    from visrep.envs.dmc import DMCConfig, make_dmc
+
+    out = {}
+    for mode in ("standard", "fast"):
+        env = make_dmc(DMCConfig(task=task, action_repeat=1, render=mode), seed=0)
+        env.reset(seed=0)
+        action = np.zeros(env.action_space.shape, np.float32)
+        env.step(action)
+        start = time.perf_counter()
+        for _ in range(steps):
+            env.step(action)
+        out[f"render_fps_{mode}"] = steps / (time.perf_counter() - start)
+        env.close()
+    return out
+
+
+def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4):
+    import gymnasium as gym
+
+    from visrep.agents.sac import SAC, SACConfig
+    from visrep.encoders.conv import ConvConfig, make_conv
+
+    torch.manual_seed(0)
+    obs_shape = (9, 84, 84)
+    encoder = make_conv(ConvConfig(depth=depth), obs_shape)
+    space = gym.spaces.Box(-1, 1, (6,), np.float32)
+    cfg = SACConfig(batch_size=batch_size, augment="shift", actor_update_every=1, critic_target_update_every=1)
+    return SAC(cfg, encoder, obs_shape, space, torch.device("cpu"), precision=precision,
+               channels_last=channels_last)
+
+
+def _batch(batch_size: int):
+    from visrep.types import Batch
+
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randint(0, 256, (batch_size, 9, 84, 84), dtype=torch.uint8, generator=g)
+    return Batch(obs=obs, action=torch.rand(batch_size, 6) * 2 - 1, reward=torch.rand(batch_size, 1),
+                 discount=torch.full((batch_size, 1), 0.99), next_obs=obs.roll(1, 0))
+
+
+def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int) -> float:
+    agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
+    agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
+    start = time.perf_counter()
+    for step in range(repeats):
+        agent.update(batch, step)
+    return repeats / (time.perf_counter() - start)
+
+
+def update_flops(batch_size: int) -> float:
+    """FLOPs of one full SAC update (critic + actor + alpha), counted by torch's FlopCounterMode."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    agent, batch = _agent("fp32", False, batch_size), _batch(batch_size)
+    with FlopCounterMode(display=False) as counter:
+        agent.update(batch, 1)
+    return float(counter.get_total_flops())
+
+
+def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5) -> float:
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * n**3 * repeats / (time.perf_counter() - start) / 1e9
+
+
+def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
+    result: dict = {"batch_size": batch_size, "encoder": "conv depth 4, 32 ch, 9x84x84 (DrQ)",
+                    "torch_threads": torch.get_num_threads()}
+    result.update(replay_memory())
+    if render:
+        result.update(render_fps())
+    result["updates_per_s_fp32"] = update_speed("fp32", False, batch_size, repeats)
+    result["updates_per_s_fast"] = update_speed("bf16", True, batch_size, repeats)
+    result["fast_setting"] = "precision=bf16 channels_last=true"
+    result["speedup_fast_vs_fp32"] = result["updates_per_s_fast"] / result["updates_per_s_fp32"]
+    flops = update_flops(batch_size)
+    result["update_gflop"] = flops / 1e9
+    result["update_gflops_fast"] = flops * result["updates_per_s_fast"] / 1e9
+    result["update_gflops_fp32"] = flops * result["updates_per_s_fp32"] / 1e9
+    result["matmul_peak_gflops_bf16"] = matmul_peak(torch.bfloat16)
+    result["matmul_peak_gflops_fp32"] = matmul_peak(torch.float32)
+    result["fast_fraction_of_bf16_peak"] = result["update_gflops_fast"] / result["matmul_peak_gflops_bf16"]
+    return result

@@ -1,0 +1,31 @@
+"""``visrep bench throughput|ppo [--json]``: benchmarks measured side by side in one run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from visrep import registry
+
+BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("which", choices=sorted(BENCHES))
+    parser.add_argument("--json", action="store_true", help="print one JSON object only")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-render", action="store_true", help="throughput: skip the dm_control render timing")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.which == "throughput":
+        result = registry.resolve(BENCHES["throughput"])(args.batch_size, args.repeats, not args.no_render)
+    else:
+        result = registry.resolve(BENCHES[args.which])()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:>32}: {value:.4g}" if isinstance(value, float) else f"{key:>32}: {value}")
+    return 0

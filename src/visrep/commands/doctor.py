@@ -1,0 +1,54 @@
+"""``visrep doctor``: render one frame of each installed suite; report backend, threads and bf16."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def main(args: argparse.Namespace) -> int:
+    import torch
+
+    from visrep.envs.doctor import check_suites
+
+    report = {
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cuda": torch.cuda.is_available(),
+        "bf16_matmul_speedup": _bf16_speedup(),
+        "suites": check_suites(),
+    }
+    if args.json:
+        import json
+
+        print(json.dumps(report, indent=2, default=str))
+        return 0
+    for key, value in report.items():
+        if key != "suites":
+            print(f"{key:>22}: {value}")
+    for suite in report["suites"]:
+        status = "ok  " if suite.get("ok") else "FAIL"
+        print(f"  [{status}] {suite.get('suite')}: {suite.get('detail')}")
+    return 0 if all(s.get("ok") or s.get("optional") for s in report["suites"]) else 1
+
+
+def _bf16_speedup(n: int = 1024) -> float:
+    """fp32 time / bf16 time of an n×n matmul: > 1.5 means the CPU has fast bf16 (AVX-512 BF16 / AMX)."""
+    import torch
+
+    times = {}
+    for dtype in (torch.float32, torch.bfloat16):
+        a = torch.randn(n, n, dtype=dtype)
+        a @ a
+        start = time.perf_counter()
+        for _ in range(5):
+            a @ a
+        times[dtype] = time.perf_counter() - start
+    return round(times[torch.float32] / times[torch.bfloat16], 2)

@@ -1,0 +1,55 @@
+"""``visrep eval RUN_DIR [episodes=N] [--video]``: evaluate a run's latest checkpoint with the policy mean."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from visrep import checkpoint, rundir
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("options", nargs="*", help="episodes=N (default: the run's eval_episodes), seed=S")
+    parser.add_argument("--video", action="store_true", help="save the first episode as eval_video.mp4")
+    parser.add_argument("--checkpoint", type=Path, help="a specific checkpoint file (default: the latest)")
+
+
+def main(args: argparse.Namespace) -> int:
+    from visrep.train.builders import build_agent, build_env
+    from visrep.train.evaluate import evaluate
+    from visrep.utils import resolve_device
+
+    options = dict(_option(o) for o in args.options)
+    cfg = rundir.load_run_config(args.run_dir)
+    episodes = int(options.get("episodes", cfg.eval_episodes or 10))
+    seed = int(options.get("seed", cfg.seed))
+    env = build_env(cfg, seed + 20_000)
+    agent = build_agent(cfg, env.observation_space, env.action_space, resolve_device(cfg.device))
+    path = args.checkpoint or checkpoint.latest(args.run_dir)
+    if path is None:
+        raise checkpoint.CheckpointError(f"{args.run_dir} has no checkpoint to evaluate")
+    state = checkpoint.load(path)
+    agent.load_state_dict(state["agent"])
+    video = args.run_dir / "eval_video.mp4" if args.video else None
+    result = evaluate(agent, env, episodes, seed + 20_000, step=state.get("counters", {}).get("step", 0),
+                      video_path=video)
+    result.update(checkpoint=str(path), episodes=episodes, frame=state.get("counters", {}).get("frame"))
+    out = args.run_dir / f"eval_{episodes}ep.json"
+    rundir.write_json(out, result)
+    print(json.dumps({k: v for k, v in result.items() if k != "returns"}, indent=2))
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+def _option(text: str) -> tuple[str, str]:
+    from visrep.config import ConfigError
+
+    key, sep, value = text.partition("=")
+    if not sep or key not in ("episodes", "seed"):
+        raise ConfigError(f"eval option '{text}' must be episodes=N or seed=S")
+    if not value.lstrip("-").isdigit():
+        raise ConfigError(f"eval option '{text}': {key} must be an integer")
+    return key, value

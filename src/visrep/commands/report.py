@@ -1,0 +1,30 @@
+"""``visrep report RUN_DIR... [--out DIR]``: learning curves (mean ± std over seeds) and a final table."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("runs", nargs="+", type=Path, help="run dirs, or folders holding run dirs")
+    parser.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: ./report)")
+    parser.add_argument("--metric", default="return_mean", help="eval.csv column to plot")
+    parser.add_argument("--title", default="")
+
+
+def main(args: argparse.Namespace) -> int:
+    from visrep.analysis.curves import aggregate, find_runs, group_runs, markdown_table, plot
+
+    runs = find_runs(args.runs)
+    if not runs:
+        print("visrep report: no run dirs with an eval.csv found")
+        return 1
+    groups = {name: aggregate(members, args.metric) for name, members in group_runs(runs).items()}
+    args.out.mkdir(parents=True, exist_ok=True)
+    plot(groups, args.out / "curves.png", args.title)
+    table = markdown_table(groups)
+    (args.out / "final_returns.md").write_text(table)
+    print(table)
+    print(f"wrote {args.out / 'curves.png'} and {args.out / 'final_returns.md'}")
+    return 0

@@ -1,0 +1,48 @@
+"""``visrep train [PRESET] [key=value ...]`` and ``visrep train --resume RUN_DIR [key=value ...]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from visrep import config, registry, rundir
+
+LOOPS = {"off_policy": "visrep.train.off_policy:run", "on_policy": "visrep.train.on_policy:run"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("preset", nargs="?", default="quick", help="builtin preset name or a .yaml path (default: quick)")
+    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. seed=3 agent.batch_size=64")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue a stopped run from its latest checkpoint")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.resume:
+        overrides = ([args.preset] if args.preset != "quick" else []) + list(args.overrides)
+        run_dir = Path(args.resume)
+        cfg = rundir.load_run_config(run_dir)
+        if overrides:  # e.g. extend the budget: frames=200000
+            cfg = config.from_dict(_merge(cfg.to_dict(), config.parse_overrides(overrides)))
+            config.save(cfg, run_dir / "config.yaml")
+    else:
+        if "=" in args.preset:  # `visrep train seed=3`: no preset, only overrides
+            args.overrides, args.preset = [args.preset, *args.overrides], "quick"
+        cfg = config.load(args.preset, args.overrides)
+        run_dir = rundir.create_run_dir(cfg, ["visrep", "train", *sys.argv[2:]])
+    print(f"run dir: {run_dir}", file=sys.stderr)
+    result = run(cfg, run_dir, resume=bool(args.resume))
+    if result.get("eval"):
+        print(f"final eval return: {result['eval']['return_mean']:.1f} at frame {result['frame']}", file=sys.stderr)
+    return 0
+
+
+def run(cfg: config.Config, run_dir: Path, resume: bool = False) -> dict:
+    return registry.resolve(LOOPS[cfg.paradigm])(cfg, run_dir, resume=resume)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out

@@ -1,0 +1,83 @@
+"""CURL: contrastive unsupervised representations for RL (docs/methods/curl.md; Srinivas et al. 2020).
+
+Anchor = the critic's z of its own augmented view (reused, one encoder pass); positive = a momentum
+key encoder (EMA of the encoder, tau_curl, never trained by gradient) on a second, independent
+augmentation of ``batch.obs``; bilinear logits z_a^T W z_k, InfoNCE with positives on the diagonal.
+The encoder gets the loss's gradient through the agent's critic optimizer; W has its own optimizer.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from visrep import augment
+from visrep.agents.targets import soft_update_
+from visrep.objectives.base import Objective
+from visrep.objectives.joint_functional import curl_logits, infonce
+from visrep.types import Batch
+
+
+@dataclass(frozen=True)
+class CURLConfig:
+    """Defaults: CURL's DMC settings (encoder / W lr 1e-3, key-encoder tau 0.05)."""
+
+    name: str = "curl"
+    augment: str = "shift"  # the positive's view; CURL crops 100 -> 84, shift is its same-size form
+    augment_pad: int = 4
+    tau: float = 0.05  # momentum of the key encoder (CURL encoder_tau)
+    lr: float = 1e-3  # W (bilinear) learning rate
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"objective.tau={self.tau} must be in (0, 1]")
+        if self.augment not in augment.AUGMENTATIONS:
+            raise ValueError(f"objective.augment={self.augment!r}; choose one of: {', '.join(augment.AUGMENTATIONS)}")
+
+
+def augmentation(name: str, pad: int):
+    """``augment.get(name)``, passing ``pad`` only to augmentations that take it."""
+    takes_pad = "pad" in inspect.signature(augment.AUGMENTATIONS[name]).parameters
+    return augment.get(name, pad=pad) if takes_pad else augment.get(name)
+
+
+class CURL(Objective):
+    """InfoNCE between the critic's z (anchor) and a momentum encoder's z of another view (positive)."""
+
+    def __init__(self, cfg: CURLConfig, encoder: nn.Module):
+        super().__init__()
+        self.cfg, self.lr = cfg, cfg.lr
+        # a copy, not a view: the key encoder moves only by after_update's EMA (tau), never by gradient
+        self.key_encoder = copy.deepcopy(encoder).requires_grad_(False)
+        self.weight = nn.Parameter(torch.rand(encoder.repr_dim, encoder.repr_dim))  # CURL's W init
+        self.aug = augmentation(cfg.augment, cfg.augment_pad)
+
+    def loss(self, encoder: nn.Module, batch: Batch, z: Tensor | None = None) -> tuple[Tensor, dict[str, float]]:
+        """z: (B, D) the critic's encoder(aug(obs)) with grad (computed on a fresh view if None)."""
+        if z is None:
+            z = encoder(self.aug(batch.obs))
+        with torch.no_grad():
+            z_positive = self.key_encoder(self.aug(batch.obs)).float()
+        logits = curl_logits(z.float(), z_positive, self.weight)
+        loss = infonce(logits)
+        accuracy = (logits.argmax(dim=1) == torch.arange(len(logits), device=logits.device)).float().mean()
+        return loss, {"curl/loss": loss.item(), "curl/accuracy": accuracy.item()}
+
+    def after_update(self, encoder: nn.Module) -> None:
+        """key <- (1 - tau) key + tau encoder (CURL / MoCo momentum update)."""
+        soft_update_(self.key_encoder, encoder, self.cfg.tau)
+
+    def make_optimizer(self) -> torch.optim.Optimizer:
+        """Adam over W only (the key encoder has no gradient; the encoder is the critic's)."""
+        return torch.optim.Adam([self.weight], lr=self.cfg.lr)
+
+
+def make_curl(cfg: CURLConfig, encoder: nn.Module, obs_shape: tuple, action_shape: tuple) -> CURL:
+    """The CURL objective; its key encoder starts as a copy of ``encoder``."""
+    if len(obs_shape) != 3:
+        raise ValueError(f"objective curl needs pixel observations (C, H, W), got shape {tuple(obs_shape)}")
+    return CURL(cfg, encoder)

@@ -1,0 +1,11 @@
+description: SAC from proprioceptive state on finger_spin (no action repeat), 500k steps
+env: {name: dmc, task: finger_spin, from_pixels: false, frame_stack: 1, action_repeat: 1}
+encoder: {name: identity}
+agent: {name: sac, batch_size: 256, hidden_dim: 256, critic_lr: 3e-4, actor_lr: 3e-4, alpha_lr: 3e-4, alpha_beta1: 0.9, init_temperature: 1.0, critic_tau: 0.005, actor_update_every: 1, critic_target_update_every: 1}
+replay: {capacity: 1000000}
+frames: 500000
+seed_frames: 5000
+eval_every_frames: 10000
+eval_episodes: 10
+checkpoint_every_frames: 100000
+device: auto

@@ -1,0 +1,11 @@
+description: DrQ (Kostrikov et al. 2020) from pixels on walker_walk, paper scale (500k frames, batch 512, K=M=2, action repeat 2)
+env: {name: dmc, task: walker_walk, from_pixels: true, size: 84, frame_stack: 3, action_repeat: 2}
+encoder: {name: conv, depth: 4, channels: 32, feature_dim: 50, tanh: true}
+agent: {name: sac, batch_size: 512, critic_lr: 1e-3, actor_lr: 1e-3, alpha_lr: 1e-3, init_temperature: 0.1, augment: shift, augment_pad: 4, k_target: 2, m_q: 2}
+replay: {capacity: 100000}
+frames: 500000
+seed_frames: 2000
+eval_every_frames: 10000
+eval_episodes: 10
+checkpoint_every_frames: 100000
+device: auto

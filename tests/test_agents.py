@@ -1,0 +1,144 @@
+"""SAC / DrQ / DrQ-v2: finite updates, gradient isolation, target nets move by tau only."""
+
+import copy
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from visrep.agents.drqv2 import DrQv2, DrQv2Config, scheduled_std
+from visrep.agents.sac import SAC, SACConfig
+from visrep.encoders.conv import ConvConfig, make_conv
+from visrep.encoders.identity import IdentityConfig, make_identity
+from visrep.types import Batch
+
+OBS = (6, 16, 16)
+SPACE = gym.spaces.Box(-1, 1, (2,), np.float32)
+
+
+def pixel_batch(n=8, obs_shape=OBS):
+    obs = torch.randint(0, 256, (n, *obs_shape), dtype=torch.uint8)
+    return Batch(obs=obs, action=torch.rand(n, 2) * 2 - 1, reward=torch.rand(n, 1),
+                 discount=torch.full((n, 1), 0.99), next_obs=torch.randint(0, 256, (n, *obs_shape), dtype=torch.uint8))
+
+
+def small_encoder():
+    return make_conv(ConvConfig(depth=2, channels=8, feature_dim=16), OBS)
+
+
+def sac(**kw):
+    cfg = SACConfig(batch_size=8, hidden_dim=32, **kw)
+    return SAC(cfg, small_encoder(), OBS, SPACE, torch.device("cpu"))
+
+
+def drqv2(**kw):
+    return DrQv2(DrQv2Config(batch_size=8, hidden_dim=32, **kw), small_encoder(), OBS, SPACE, torch.device("cpu"))
+
+
+@pytest.mark.parametrize("kw", [{}, {"augment": "shift", "k_target": 2, "m_q": 2}, {"augment": "shift", "svea": True},
+                                {"actor_head": "shared"}])
+def test_sac_update_is_finite_and_trains_encoder(kw):
+    agent = sac(**kw)
+    before = copy.deepcopy(agent.encoder.state_dict())
+    metrics = agent.update(pixel_batch(), step=2)
+    assert {"critic/loss", "actor/loss", "alpha/value"} <= set(metrics)
+    assert all(np.isfinite(v) for v in metrics.values())
+    changed = any(not torch.equal(before[k], v) for k, v in agent.encoder.state_dict().items())
+    assert changed, "the critic loss must train the encoder"
+
+
+def test_sac_actor_loss_leaves_encoder_grads_untouched():
+    agent = sac()
+    batch = pixel_batch()
+    _, h = agent._update_critic(batch)
+    for p in agent.encoder.parameters():
+        p.grad = None
+    agent._update_actor_and_alpha(h.detach())
+    assert all(p.grad is None or torch.count_nonzero(p.grad) == 0 for p in agent.encoder.parameters())
+    assert any(p.grad is not None for p in agent.actor.parameters())
+
+
+def test_sac_targets_move_by_tau_only():
+    agent = sac(critic_tau=0.1, encoder_tau=0.3)
+    old_critic_t = copy.deepcopy(agent.critic_target.state_dict())
+    old_encoder_t = copy.deepcopy(agent.encoder_target.state_dict())
+    agent.update(pixel_batch(), step=2)  # step % 2 == 0: targets update
+    for name, p in agent.critic.named_parameters():
+        expected = 0.9 * old_critic_t[name] + 0.1 * p.detach()
+        torch.testing.assert_close(agent.critic_target.state_dict()[name], expected)
+    for name, p in agent.encoder.named_parameters():
+        expected = 0.7 * old_encoder_t[name] + 0.3 * p.detach()
+        torch.testing.assert_close(agent.encoder_target.state_dict()[name], expected)
+    # odd step: targets do not move
+    snapshot = copy.deepcopy(agent.critic_target.state_dict())
+    agent.update(pixel_batch(), step=3)
+    for k, v in agent.critic_target.state_dict().items():
+        assert torch.equal(v, snapshot[k])
+
+
+def test_frozen_encoder_does_not_move():
+    encoder = small_encoder().requires_grad_(False)
+    agent = SAC(SACConfig(batch_size=8, hidden_dim=32), encoder, OBS, SPACE, torch.device("cpu"))
+    before = copy.deepcopy(encoder.state_dict())
+    agent.update(pixel_batch(), step=2)
+    assert all(torch.equal(before[k], v) for k, v in encoder.state_dict().items())
+
+
+def test_sac_bf16_channels_last_update_is_finite():
+    cfg = SACConfig(batch_size=8, hidden_dim=32, augment="shift")
+    agent = SAC(cfg, small_encoder(), OBS, SPACE, torch.device("cpu"), precision="bf16", channels_last=True)
+    metrics = agent.update(pixel_batch(), step=2)
+    assert all(np.isfinite(v) for v in metrics.values())
+    action = agent.act(np.zeros(OBS, np.uint8), 0, eval_mode=True)
+    assert action.shape == (2,) and action.dtype == np.float32
+
+
+def test_sac_eval_action_is_deterministic_and_bounded():
+    agent = sac()
+    obs = np.random.default_rng(0).integers(0, 256, OBS, dtype=np.uint8)
+    a1, a2 = agent.act(obs, 0, True), agent.act(obs, 0, True)
+    assert np.array_equal(a1, a2) and np.all(np.abs(a1) <= 1)
+    assert not np.array_equal(agent.act(obs, 0, False), agent.act(obs, 0, False))
+
+
+def test_state_sac_with_identity_encoder():
+    encoder = make_identity(IdentityConfig(), (5,))
+    agent = SAC(SACConfig(batch_size=8, hidden_dim=32), encoder, (5,), SPACE, torch.device("cpu"))
+    batch = Batch(obs=torch.randn(8, 5), action=torch.rand(8, 2), reward=torch.rand(8, 1),
+                  discount=torch.ones(8, 1), next_obs=torch.randn(8, 5))
+    metrics = agent.update(batch, step=2)
+    assert np.isfinite(metrics["critic/loss"])
+    assert agent.act(np.zeros(5, np.float32), 0, True).shape == (2,)
+
+
+def test_sac_nan_loss_is_a_clear_error():
+    agent = sac()
+    batch = pixel_batch()
+    batch.reward[0] = float("nan")
+    with pytest.raises(FloatingPointError, match="non-finite loss"):
+        agent.update(batch, step=1)
+
+
+def test_drqv2_update_and_isolation():
+    agent = drqv2()
+    old_target = copy.deepcopy(agent.critic_target.state_dict())
+    metrics = agent.update(pixel_batch(), step=10)
+    assert all(np.isfinite(v) for v in metrics.values())
+    for name, p in agent.critic.named_parameters():
+        torch.testing.assert_close(agent.critic_target.state_dict()[name], 0.99 * old_target[name] + 0.01 * p.detach())
+    # the actor step alone must not leave gradients on the encoder
+    batch = pixel_batch()
+    h = agent._trunk(batch.obs).detach()
+    for p in agent.encoder.parameters():
+        p.grad = None
+    loss = -agent._q(agent.critic, agent.encoder.head, h, agent.actor(h))[0].mean()
+    loss.backward()
+    assert all(p.grad is None for p in agent.encoder.trunk_parameters()) if hasattr(agent.encoder, "trunk_parameters") else True
+
+
+def test_drqv2_std_schedule():
+    cfg = DrQv2Config(std_init=1.0, std_final=0.1, std_duration=100)
+    assert scheduled_std(cfg, 0) == 1.0
+    assert abs(scheduled_std(cfg, 50) - 0.55) < 1e-9
+    assert scheduled_std(cfg, 1000) == pytest.approx(0.1)

@@ -1,0 +1,58 @@
+import pytest
+
+from visrep import config
+from visrep.config import ConfigError
+
+
+def test_debug_preset_loads_and_overrides():
+    cfg = config.load("debug", ["seed=7", "agent.batch_size=16", "agent.critic_lr=3e-4"])
+    assert cfg.seed == 7 and cfg.agent.batch_size == 16 and cfg.agent.critic_lr == 3e-4
+    assert cfg.env.name == "fake"
+
+
+def test_config_is_frozen():
+    cfg = config.load("debug")
+    with pytest.raises(Exception):
+        cfg.seed = 3
+    with pytest.raises(Exception):
+        cfg.agent.batch_size = 3
+
+
+@pytest.mark.parametrize("override, fragment", [
+    (["agent.batchsize=3"], "did you mean 'batch_size'"),
+    (["seeed=3"], "did you mean 'seed'"),
+    (["seed=abc"], "must be an integer"),
+    (["precision=fp16"], "choose one of: fp32, bf16"),
+    (["agent.name=sacc"], "unknown agent 'sacc'"),
+    (["frames=0"], "must be positive"),
+    (["novalue"], "key=value"),
+])
+def test_bad_overrides_give_one_line_errors(override, fragment):
+    with pytest.raises(ConfigError) as err:
+        config.load("debug", override)
+    assert fragment in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_preset_hint():
+    with pytest.raises(ConfigError, match="did you mean 'debug'"):
+        config.load("debgu")
+
+
+def test_every_builtin_preset_resolves():
+    for name in config.list_presets():
+        cfg = config.load(name)
+        assert cfg.frames > 0, name
+
+
+def test_round_trip_through_dict():
+    cfg = config.load("debug", ["seed=3"])
+    again = config.from_dict(cfg.to_dict())
+    assert again.to_dict() == cfg.to_dict()
+
+
+def test_switching_agent_schema_drops_old_keys(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text("base: debug\nagent: {name: drqv2, batch_size: 8}\n")
+    cfg = config.load(str(path))
+    assert cfg.agent.name == "drqv2" and cfg.agent.batch_size == 8

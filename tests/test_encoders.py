@@ -1,0 +1,195 @@
+"""Encoders: shapes, published parameter counts, normalisation, gradients, heads, bf16, weights."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from safetensors.torch import save_file
+from torch import nn
+
+from visrep import config, registry
+from visrep.encoders import make_encoder
+from visrep.encoders.base import count_parameters, load_local_weights
+from visrep.encoders.conv import ConvConfig
+from visrep.encoders.identity import IdentityConfig
+from visrep.encoders.resnet import ResNetConfig
+from visrep.encoders.vgg import VGGConfig
+
+PIXELS = (9, 84, 84)
+SMALL = (9, 64, 64)  # keeps the heavy trunks fast in gradient / precision tests
+
+
+def pixels(shape: tuple, batch: int = 2, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return torch.randint(0, 256, (batch, *shape), dtype=torch.uint8, generator=g)
+
+
+# ---------------------------------------------------------------- published parameter counts
+@pytest.mark.parametrize(
+    "cfg, expected",
+    [
+        (ResNetConfig(depth=18), 11_176_512),  # torchvision resnet18 without fc
+        (ResNetConfig(depth=34), 21_284_672),  # torchvision resnet34 without fc
+        (VGGConfig(depth=11), 9_220_480),  # torchvision vgg11().features
+    ],
+)
+def test_trunk_parameter_counts_match_published_architectures(cfg, expected):
+    encoder = make_encoder(cfg, (3, 84, 84))
+    assert count_parameters(encoder.trunk) == expected
+    assert encoder.trunk_dim == 512 and encoder.repr_dim == 1024
+
+
+def test_conv_encoder_parameter_count_by_hand():
+    encoder = make_encoder(ConvConfig(), PIXELS)
+    convs = (9 * 32 * 3 * 3 + 32) + 3 * (32 * 32 * 3 * 3 + 32)
+    head = 39200 * 50 + 50 + 2 * 50  # Linear + LayerNorm (tanh has none)
+    assert encoder.trunk_dim == 32 * 35 * 35 == 39200
+    assert count_parameters(encoder) == convs + head
+    assert count_parameters(encoder.head) == head
+
+
+def test_resnet_and_vgg_flatten_pool_keep_the_last_feature_map():
+    assert make_encoder(ResNetConfig(pool="flatten"), PIXELS).trunk_dim == 512 * 3 * 3
+    assert make_encoder(VGGConfig(pool="flatten"), PIXELS).trunk_dim == 512 * 2 * 2
+
+
+# ---------------------------------------------------------------- shapes and contract
+ALL_PIXEL_CFGS = [ConvConfig(), ConvConfig(depth=6, activation="elu"), ResNetConfig(),
+                  ResNetConfig(depth=34, feature_dim=0), VGGConfig(batch_norm=True)]
+
+
+@pytest.mark.parametrize("cfg", ALL_PIXEL_CFGS, ids=lambda c: f"{c.name}")
+def test_shapes_and_attributes(cfg):
+    encoder = make_encoder(cfg, SMALL).eval()
+    obs = pixels(SMALL, batch=3)
+    h = encoder.encode_trunk(obs)
+    z = encoder(obs)
+    assert h.shape == (3, encoder.trunk_dim) and z.shape == (3, encoder.repr_dim)
+    assert z.dtype == torch.float32 and encoder.obs_shape == SMALL
+    if cfg.feature_dim == 0:
+        assert isinstance(encoder.head, nn.Identity) and encoder.repr_dim == encoder.trunk_dim
+
+
+def test_conv_depth6_and_tanh_range():
+    encoder = make_encoder(ConvConfig(depth=6), PIXELS)
+    assert encoder.trunk_dim == 32 * 31 * 31
+    z = encoder(pixels(PIXELS))
+    assert z.abs().max() <= 1.0
+
+
+@pytest.mark.parametrize("cfg", [ConvConfig(), ResNetConfig(), VGGConfig()], ids=lambda c: c.name)
+def test_uint8_and_float_pixel_inputs_are_normalised_the_same(cfg):
+    encoder = make_encoder(cfg, SMALL).eval()
+    obs = pixels(SMALL)
+    with torch.no_grad():
+        torch.testing.assert_close(encoder(obs), encoder(obs.float()))
+
+
+def test_identity_encoder_passes_float_states_through():
+    encoder = make_encoder(IdentityConfig(), (5,))
+    state = torch.randn(4, 5) * 300  # no /255 for states
+    assert torch.equal(encoder(state), state)
+    assert encoder.trunk_dim == encoder.repr_dim == 5 and isinstance(encoder.new_head(), nn.Identity)
+    with pytest.raises(AssertionError, match="float"):
+        encoder(state.to(torch.uint8))
+
+
+@pytest.mark.parametrize("cfg", [ConvConfig(), ResNetConfig(), VGGConfig(batch_norm=True)],
+                         ids=lambda c: c.name)
+def test_gradient_reaches_every_encoder_parameter(cfg):
+    encoder = make_encoder(cfg, SMALL)
+    encoder(pixels(SMALL, batch=4)).square().sum().backward()
+    dead = [n for n, p in encoder.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not dead, f"no gradient reaches {dead}"
+
+
+def test_new_head_is_fresh_and_independent():
+    encoder = make_encoder(ConvConfig(), PIXELS)
+    head = encoder.new_head()
+    old = {k: v.clone() for k, v in encoder.head.state_dict().items()}
+    assert [(k, v.shape) for k, v in head.state_dict().items()] == [(k, v.shape) for k, v in old.items()]
+    assert not torch.equal(head[0].weight, encoder.head[0].weight)  # freshly (re)initialised
+    assert torch.count_nonzero(head[0].bias) == 0
+    with torch.no_grad():
+        head[0].weight.add_(1.0)
+    assert all(torch.equal(encoder.head.state_dict()[k], v) for k, v in old.items())
+    h = encoder.encode_trunk(pixels(PIXELS)).detach()
+    assert head(h).shape == (2, 50)
+
+
+def test_config_literals_are_validated():
+    cls = registry.config_class("encoder", "resnet")
+    assert config.build_dataclass(cls, {"depth": 34}, "encoder").depth == 34
+    with pytest.raises(config.ConfigError, match="choose one of: 18, 34"):
+        config.build_dataclass(cls, {"depth": 50}, "encoder")
+    with pytest.raises(config.ConfigError, match="relu, elu"):
+        config.build_dataclass(registry.config_class("encoder", "conv"), {"activation": "gelu"}, "encoder")
+
+
+# ---------------------------------------------------------------- precision and memory format
+@pytest.mark.parametrize("cfg, tol", [(ConvConfig(), 0.05), (ResNetConfig(), 0.1), (VGGConfig(), 0.1)],
+                         ids=lambda c: getattr(c, "name", ""))
+def test_bf16_autocast_and_channels_last_match_fp32(cfg, tol):
+    torch.manual_seed(0)
+    encoder = make_encoder(cfg, SMALL).eval()
+    obs = pixels(SMALL, batch=4)
+    obs_cl = obs.contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        z = encoder(obs)
+        torch.testing.assert_close(encoder(obs_cl), z, atol=1e-4, rtol=1e-4)
+        encoder_cl = encoder.to(memory_format=torch.channels_last)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            z_bf16 = encoder_cl(obs_cl)
+    assert torch.isfinite(z_bf16).all() and z_bf16.shape == z.shape
+    assert (z_bf16.float() - z).abs().max() < tol * max(1.0, z.abs().max().item())
+
+
+def test_bf16_autocast_backward_runs():
+    encoder = make_encoder(ConvConfig(), SMALL).to(memory_format=torch.channels_last)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        z = encoder(pixels(SMALL).contiguous(memory_format=torch.channels_last))
+    z.float().square().mean().backward()
+    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in encoder.parameters())
+
+
+# ---------------------------------------------------------------- local weights
+def test_safetensors_round_trip_through_config_weights(tmp_path):
+    source = make_encoder(ResNetConfig(), SMALL)
+    path = tmp_path / "encoder.safetensors"
+    save_file(source.state_dict(), str(path))  # a whole-encoder file: trunk.* and head.*
+    loaded = make_encoder(ResNetConfig(weights=str(path)), SMALL)
+    for key, value in source.trunk.state_dict().items():
+        assert torch.equal(loaded.trunk.state_dict()[key], value), key
+    assert not torch.equal(loaded.head[0].weight, source.head[0].weight)  # the head stays fresh
+
+    trunk_path = tmp_path / "trunk.safetensors"
+    save_file(source.trunk.state_dict(), str(trunk_path))
+    target = make_encoder(ResNetConfig(), SMALL)
+    load_local_weights(target.trunk, trunk_path)
+    assert torch.equal(target.trunk.conv1.weight, source.trunk.conv1.weight)
+
+
+def test_torch_file_with_classifier_and_rgb_stem_is_inflated(tmp_path):
+    rgb = make_encoder(VGGConfig(), (3, 32, 32))
+    state = dict(rgb.trunk.state_dict(), **{"classifier.0.weight": torch.zeros(4, 4)})
+    path = tmp_path / "vgg11.pt"
+    torch.save({"state_dict": state}, path)
+    stacked = make_encoder(VGGConfig(weights=str(path)), (9, 32, 32))
+    expected = rgb.trunk.features[0].weight.repeat(1, 3, 1, 1) / 3
+    torch.testing.assert_close(stacked.trunk.features[0].weight, expected)
+    frame = pixels((3, 32, 32))
+    with torch.no_grad():  # a stack of three identical frames answers like the RGB trunk
+        torch.testing.assert_close(stacked.encode_trunk(frame.repeat(1, 3, 1, 1)),
+                                   rgb.encode_trunk(frame), atol=1e-4, rtol=1e-4)
+
+
+def test_mismatched_weights_are_reported_clearly(tmp_path):
+    path = tmp_path / "bad.safetensors"
+    state = make_encoder(ConvConfig(channels=16), PIXELS).trunk.state_dict()
+    state["extra.weight"] = torch.zeros(1)
+    save_file(state, str(path))
+    with pytest.raises(ValueError, match=r"unexpected 1: extra.weight.*shape mismatch") as err:
+        make_encoder(ConvConfig(weights=str(path)), PIXELS)
+    assert "convs.0.weight: file (16, 9, 3, 3) vs model (32, 9, 3, 3)" in str(err.value)
+    with pytest.raises(FileNotFoundError, match="local files only"):
+        make_encoder(ConvConfig(weights=str(tmp_path / "missing.pt")), PIXELS)
