@@ -16,7 +16,17 @@ from visrep.encoders.resnet import ResNetConfig
 from visrep.encoders.vgg import VGGConfig
 
 PIXELS = (9, 84, 84)
-SMALL = (9, 64, 64)  # keeps the heavy trunks fast in gradient / precision tests
+SMALL = (9, 32, 32)  # keeps the heavy trunks fast (ResNet and VGG reach 1x1 at 32x32)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    # small tensors: intra-op threads only add sync cost, which explodes (~30x) when the shared
+    # 2-core machine is loaded; restored afterwards so other test files keep conftest's setting
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def pixels(shape: tuple, batch: int = 2, seed: int = 0) -> torch.Tensor:
@@ -28,15 +38,16 @@ def pixels(shape: tuple, batch: int = 2, seed: int = 0) -> torch.Tensor:
 @pytest.mark.parametrize(
     "cfg, expected",
     [
-        (ResNetConfig(depth=18), 11_176_512),  # torchvision resnet18 without fc
-        (ResNetConfig(depth=34), 21_284_672),  # torchvision resnet34 without fc
-        (VGGConfig(depth=11), 9_220_480),  # torchvision vgg11().features
+        (ResNetConfig(depth=18, feature_dim=0), 11_176_512),  # torchvision resnet18 without fc
+        (ResNetConfig(depth=34, feature_dim=0), 21_284_672),  # torchvision resnet34 without fc
+        (VGGConfig(depth=11, feature_dim=0), 9_220_480),  # torchvision vgg11().features
     ],
+    ids=["resnet18", "resnet34", "vgg11"],
 )
 def test_trunk_parameter_counts_match_published_architectures(cfg, expected):
     encoder = make_encoder(cfg, (3, 84, 84))
     assert count_parameters(encoder.trunk) == expected
-    assert encoder.trunk_dim == 512 and encoder.repr_dim == 1024
+    assert encoder.trunk_dim == 512
 
 
 def test_conv_encoder_parameter_count_by_hand():
@@ -49,8 +60,10 @@ def test_conv_encoder_parameter_count_by_hand():
 
 
 def test_resnet_and_vgg_flatten_pool_keep_the_last_feature_map():
-    assert make_encoder(ResNetConfig(pool="flatten"), PIXELS).trunk_dim == 512 * 3 * 3
-    assert make_encoder(VGGConfig(pool="flatten"), PIXELS).trunk_dim == 512 * 2 * 2
+    # AIC Sec. 4 flattens the map before the last pooling; a 1024 head on 4608 is slow to init
+    resnet = make_encoder(ResNetConfig(pool="flatten", feature_dim=0), PIXELS)
+    vgg = make_encoder(VGGConfig(pool="flatten", feature_dim=0), PIXELS)
+    assert resnet.trunk_dim == 512 * 3 * 3 and vgg.trunk_dim == 512 * 2 * 2
 
 
 # ---------------------------------------------------------------- shapes and contract
@@ -66,6 +79,8 @@ def test_shapes_and_attributes(cfg):
     z = encoder(obs)
     assert h.shape == (3, encoder.trunk_dim) and z.shape == (3, encoder.repr_dim)
     assert z.dtype == torch.float32 and encoder.obs_shape == SMALL
+    if cfg.name != "conv" and cfg.feature_dim:
+        assert encoder.trunk_dim == 512 and encoder.repr_dim == 1024
     if cfg.feature_dim == 0:
         assert isinstance(encoder.head, nn.Identity) and encoder.repr_dim == encoder.trunk_dim
 
@@ -89,7 +104,8 @@ def test_identity_encoder_passes_float_states_through():
     encoder = make_encoder(IdentityConfig(), (5,))
     state = torch.randn(4, 5) * 300  # no /255 for states
     assert torch.equal(encoder(state), state)
-    assert encoder.trunk_dim == encoder.repr_dim == 5 and isinstance(encoder.new_head(), nn.Identity)
+    assert encoder.trunk_dim == encoder.repr_dim == 5
+    assert isinstance(encoder.new_head(), nn.Identity)
     with pytest.raises(AssertionError, match="float"):
         encoder(state.to(torch.uint8))
 
@@ -99,7 +115,8 @@ def test_identity_encoder_passes_float_states_through():
 def test_gradient_reaches_every_encoder_parameter(cfg):
     encoder = make_encoder(cfg, SMALL)
     encoder(pixels(SMALL, batch=4)).square().sum().backward()
-    dead = [n for n, p in encoder.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    dead = [n for n, p in encoder.named_parameters()
+            if p.grad is None or not p.grad.abs().sum() > 0]
     assert not dead, f"no gradient reaches {dead}"
 
 
@@ -107,7 +124,8 @@ def test_new_head_is_fresh_and_independent():
     encoder = make_encoder(ConvConfig(), PIXELS)
     head = encoder.new_head()
     old = {k: v.clone() for k, v in encoder.head.state_dict().items()}
-    assert [(k, v.shape) for k, v in head.state_dict().items()] == [(k, v.shape) for k, v in old.items()]
+    shapes = {k: v.shape for k, v in old.items()}
+    assert {k: v.shape for k, v in head.state_dict().items()} == shapes
     assert not torch.equal(head[0].weight, encoder.head[0].weight)  # freshly (re)initialised
     assert torch.count_nonzero(head[0].bias) == 0
     with torch.no_grad():
@@ -123,13 +141,13 @@ def test_config_literals_are_validated():
     with pytest.raises(config.ConfigError, match="choose one of: 18, 34"):
         config.build_dataclass(cls, {"depth": 50}, "encoder")
     with pytest.raises(config.ConfigError, match="relu, elu"):
-        config.build_dataclass(registry.config_class("encoder", "conv"), {"activation": "gelu"}, "encoder")
+        conv = registry.config_class("encoder", "conv")
+        config.build_dataclass(conv, {"activation": "gelu"}, "encoder")
 
 
 # ---------------------------------------------------------------- precision and memory format
-@pytest.mark.parametrize("cfg, tol", [(ConvConfig(), 0.05), (ResNetConfig(), 0.1), (VGGConfig(), 0.1)],
-                         ids=lambda c: getattr(c, "name", ""))
-def test_bf16_autocast_and_channels_last_match_fp32(cfg, tol):
+@pytest.mark.parametrize("cfg", [ConvConfig(), ResNetConfig(), VGGConfig()], ids=lambda c: c.name)
+def test_bf16_autocast_and_channels_last_match_fp32(cfg):
     torch.manual_seed(0)
     encoder = make_encoder(cfg, SMALL).eval()
     obs = pixels(SMALL, batch=4)
@@ -141,7 +159,8 @@ def test_bf16_autocast_and_channels_last_match_fp32(cfg, tol):
         with torch.autocast("cpu", dtype=torch.bfloat16):
             z_bf16 = encoder_cl(obs_cl)
     assert torch.isfinite(z_bf16).all() and z_bf16.shape == z.shape
-    assert (z_bf16.float() - z).abs().max() < tol * max(1.0, z.abs().max().item())
+    # z is LayerNorm-scaled (std ~1); bf16 keeps ~3 significant digits (measured max error ~0.02)
+    assert (z_bf16.float() - z).abs().max() < 0.06
 
 
 def test_bf16_autocast_backward_runs():
@@ -154,27 +173,28 @@ def test_bf16_autocast_backward_runs():
 
 # ---------------------------------------------------------------- local weights
 def test_safetensors_round_trip_through_config_weights(tmp_path):
-    source = make_encoder(ResNetConfig(), SMALL)
+    cfg = ResNetConfig(feature_dim=64)
+    source = make_encoder(cfg, SMALL)
     path = tmp_path / "encoder.safetensors"
     save_file(source.state_dict(), str(path))  # a whole-encoder file: trunk.* and head.*
-    loaded = make_encoder(ResNetConfig(weights=str(path)), SMALL)
+    loaded = make_encoder(ResNetConfig(feature_dim=64, weights=str(path)), SMALL)
     for key, value in source.trunk.state_dict().items():
         assert torch.equal(loaded.trunk.state_dict()[key], value), key
     assert not torch.equal(loaded.head[0].weight, source.head[0].weight)  # the head stays fresh
 
     trunk_path = tmp_path / "trunk.safetensors"
     save_file(source.trunk.state_dict(), str(trunk_path))
-    target = make_encoder(ResNetConfig(), SMALL)
+    target = make_encoder(cfg, SMALL)
     load_local_weights(target.trunk, trunk_path)
     assert torch.equal(target.trunk.conv1.weight, source.trunk.conv1.weight)
 
 
 def test_torch_file_with_classifier_and_rgb_stem_is_inflated(tmp_path):
-    rgb = make_encoder(VGGConfig(), (3, 32, 32))
+    rgb = make_encoder(VGGConfig(feature_dim=0), (3, 32, 32))
     state = dict(rgb.trunk.state_dict(), **{"classifier.0.weight": torch.zeros(4, 4)})
     path = tmp_path / "vgg11.pt"
     torch.save({"state_dict": state}, path)
-    stacked = make_encoder(VGGConfig(weights=str(path)), (9, 32, 32))
+    stacked = make_encoder(VGGConfig(feature_dim=0, weights=str(path)), (9, 32, 32))
     expected = rgb.trunk.features[0].weight.repeat(1, 3, 1, 1) / 3
     torch.testing.assert_close(stacked.trunk.features[0].weight, expected)
     frame = pixels((3, 32, 32))

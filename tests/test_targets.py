@@ -1,3 +1,4 @@
+import pytest
 import torch
 from torch import nn
 
@@ -14,7 +15,7 @@ def test_soft_update_moves_by_tau_exactly():
 
 def test_td_target():
     out = td_target(torch.tensor([[1.0]]), torch.tensor([[0.81]]), torch.tensor([[10.0]]))
-    assert out.item() == 1.0 + 8.1
+    assert out.item() == pytest.approx(9.1)
 
 
 def test_gae_by_hand():

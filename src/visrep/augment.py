@@ -1,9 +1,10 @@
 """Image augmentations as pure tensor functions (docs/methods/augment.md).
 
-Every function takes ``x`` (B, C, H, W), uint8 or float in pixel scale [0, 255], draws its randomness
-per sample (optionally from ``generator``, which may live on another device than ``x``) and returns
-pixel scale: shifts, crops and translations are exact index copies and keep the dtype; resampling,
-convolution and blending return float32. ``get(name, **kwargs)`` is the name table agents use.
+Every function takes ``x`` (B, C, H, W), uint8 or float in pixel scale [0, 255], draws its
+randomness per sample (optionally from ``generator``, which may live on another device than ``x``)
+and returns pixel scale: shifts, crops and translations are exact index copies and keep the
+dtype; resampling, convolution and blending return float32. ``get(name, **kwargs)`` is the name
+table agents use.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from visrep.config import ConfigError, close_match_hint
 
 # ---------------------------------------------------------------- randomness helpers
 def _randint(low: int, high: int, n: int, x: Tensor, generator: torch.Generator | None) -> Tensor:
-    """(n,) int64 uniform on [low, high] inclusive, on x.device (drawn on the generator's device)."""
+    """(n,) int64 uniform on [low, high] inclusive, on x.device (drawn on the generator's)."""
     device = generator.device if generator is not None else x.device
     return torch.randint(low, high + 1, (n,), generator=generator, device=device).to(x.device)
 
@@ -57,8 +58,8 @@ def none(x: Tensor, generator: torch.Generator | None = None) -> Tensor:
 
 
 def random_shift(x: Tensor, pad: int = 4, generator: torch.Generator | None = None) -> Tensor:
-    """DrQ random shift (Kostrikov et al. 2020, Sec. 3.1): replicate-pad by ``pad``, crop back to H x W
-    at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact.
+    """DrQ random shift (Kostrikov et al. 2020, Sec. 3.1): replicate-pad by ``pad``, crop back to
+    H x W at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact.
     """
     b, _, h, w = x.shape
     top = _randint(-pad, pad, b, x, generator)
@@ -78,7 +79,8 @@ def random_crop(x: Tensor, size: int, generator: torch.Generator | None = None) 
     return _window(x, top, left, size, size)
 
 
-def random_resized_crop(x: Tensor, min_size: int, generator: torch.Generator | None = None) -> Tensor:
+def random_resized_crop(x: Tensor, min_size: int,
+                        generator: torch.Generator | None = None) -> Tensor:
     """Crop a random s x s window, s uniform in [min_size, min(H, W)], and resize it back to H x W
     (bilinear): RAD crop for agents with a fixed input shape (imitation study "crop+resize").
 
@@ -96,7 +98,8 @@ def random_resized_crop(x: Tensor, min_size: int, generator: torch.Generator | N
     theta[:, 1, 1] = size / h
     theta[:, 1, 2] = (2 * top + size) / h - 1
     grid = F.affine_grid(theta, [b, 1, h, w], align_corners=False)
-    return F.grid_sample(x.float(), grid, mode="bilinear", padding_mode="border", align_corners=False)
+    return F.grid_sample(x.float(), grid, mode="bilinear", padding_mode="border",
+                         align_corners=False)
 
 
 def translate(x: Tensor, max_frac: float = 0.2, generator: torch.Generator | None = None) -> Tensor:
@@ -152,14 +155,15 @@ def overlay(x: Tensor, alpha: float = 0.5, textures: Tensor | None = None,
     if textures is None:
         texture = procedural_textures(b, (h, w), generator=generator, device=x.device).float()
     else:
-        assert textures.ndim == 4 and textures.shape[1] == 3, f"textures must be (N, 3, h, w), got {tuple(textures.shape)}"
+        assert textures.ndim == 4 and textures.shape[1] == 3, (
+            f"textures must be (N, 3, h, w), got {tuple(textures.shape)}")
         index = _randint(0, textures.shape[0] - 1, b, textures, generator)
         texture = textures[index].to(x.device).float()
         if texture.shape[-2:] != (h, w):
             texture = F.interpolate(texture, size=(h, w), mode="bilinear", align_corners=False)
-    # lerp: x + alpha * (texture - x) = (1 - alpha) * x + alpha * texture, in place on the float copy
-    blended = x.float().view(b, c // 3, 3, h, w).lerp_(texture[:, None].expand(-1, c // 3, -1, -1, -1), alpha)
-    return blended.view(b, c, h, w)
+    # lerp: x + alpha * (texture - x) = (1 - alpha) * x + alpha * texture, in place on the copy
+    frames = x.float().view(b, c // 3, 3, h, w)
+    return frames.lerp_(texture[:, None].expand_as(frames), alpha).view(b, c, h, w)
 
 
 def procedural_textures(n: int, size: tuple[int, int], generator: torch.Generator | None = None,
@@ -239,7 +243,8 @@ def _image_tensor(image: np.ndarray, size: tuple[int, int]) -> Tensor:
         image = image[..., None]
     image = np.repeat(image, 3, axis=-1) if image.shape[-1] == 1 else image[..., :3]
     scale = 255.0 / np.iinfo(image.dtype).max if np.issubdtype(image.dtype, np.integer) else 255.0
-    t = torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)).permute(2, 0, 1)[None] * scale
+    pixels = np.ascontiguousarray(image, dtype=np.float32) * scale
+    t = torch.from_numpy(pixels).permute(2, 0, 1)[None]
     return F.interpolate(t, size=size, mode="bilinear", align_corners=False, antialias=True)
 
 
@@ -262,7 +267,8 @@ def get(name: str, **kwargs) -> Callable[[Tensor], Tensor]:
     """
     if name not in AUGMENTATIONS:
         hint = close_match_hint(name, AUGMENTATIONS)
-        raise ConfigError(f"unknown augmentation '{name}'{hint}; choose one of: {', '.join(AUGMENTATIONS)}")
+        valid = ", ".join(AUGMENTATIONS)
+        raise ConfigError(f"unknown augmentation '{name}'{hint}; choose one of: {valid}")
     fn = AUGMENTATIONS[name]
     signature = inspect.signature(fn)
     try:

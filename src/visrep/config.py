@@ -80,6 +80,8 @@ NAMED_SECTIONS = ("env", "encoder", "agent", "objective")
 # fixed sections: name -> "module:ConfigClass", resolved lazily
 FIXED_SECTIONS: dict[str, str] = {
     "replay": "visrep.config:ReplayConfig",
+    "collect": "visrep.train.collect:CollectConfig",
+    "pretrain": "visrep.train.pretrain:PretrainConfig",
 }
 DEFAULT_NAMES = {"env": "dmc", "encoder": "conv", "agent": "sac", "objective": "none"}
 

@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from visrep import augment as augmentations
 from visrep.agents.networks import TwinQ, mlp
+from visrep.agents.sac import AGENT_AUGMENTS, agent_augment
 from visrep.agents.targets import soft_update_, td_target
 from visrep.types import Batch
 from visrep.utils import autocast
@@ -39,8 +39,8 @@ class DrQv2Config:
     augment_pad: int = 4
 
     def __post_init__(self):
-        if self.augment not in augmentations.NAMES:
-            raise ValueError(f"agent.augment={self.augment!r}; choose one of: {', '.join(augmentations.NAMES)}")
+        if self.augment not in AGENT_AUGMENTS:
+            raise ValueError(f"agent.augment={self.augment!r}; choose one of: {', '.join(AGENT_AUGMENTS)}")
 
 
 def scheduled_std(cfg: DrQv2Config, step: int) -> float:
@@ -88,7 +88,7 @@ class DrQv2:
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
         self.critic_opt = torch.optim.Adam(critic_params, lr=cfg.lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.aug = augmentations.get(cfg.augment, pad=cfg.augment_pad)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad)
 
     def _trunk(self, obs: Tensor) -> Tensor:
         if self.channels_last:

@@ -1,10 +1,10 @@
 """PPO with a clipped surrogate and Beta (Box) or categorical (Discrete) policies.
 
 Docs: docs/methods/ppo.md. Schulman et al. 2017 (PPO, Eq. 7 clipped surrogate, Eq. 9 combined loss);
-Chou et al. 2017 (Beta policies for bounded actions); decoupling study (appendix hyper-parameters, TD(0)
-critic and one-step advantage, shared 6-conv encoder). With a frozen encoder the rollout stores
-features and the update never runs the encoder (the study's memory and trainable-parameter claims).
-"""
+Chou et al. 2017 (Beta policies for bounded actions); decoupling study (appendix hyper-parameters,
+TD(0) critic and one-step advantage, shared 6-conv encoder). With a frozen encoder the rollout
+stores features and the update never runs the encoder (the study's memory and trainable-parameter
+claims)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ from visrep.utils import autocast
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Defaults: the decoupling study's appendix (buffer 5000, lr 1e-3, batch 128, 10 epochs ...)."""
+    """Defaults: the decoupling study's appendix (buffer 5000, lr 1e-3, batch 128, 10 epochs
+    ...)."""
 
     name: str = "ppo"
     rollout_steps: int = 5000  # agent steps per update (the study's "Buffer Size")
@@ -61,12 +62,17 @@ def beta_log_prob(alpha: Tensor, beta: Tensor, x: Tensor) -> Tensor:
 def beta_entropy(alpha: Tensor, beta: Tensor) -> Tensor:
     """Differential entropy of independent Betas summed over actions: (B, A) -> (B,)."""
     log_norm = torch.lgamma(alpha) + torch.lgamma(beta) - torch.lgamma(alpha + beta)
-    return (log_norm - (alpha - 1) * torch.digamma(alpha) - (beta - 1) * torch.digamma(beta)
-            + (alpha + beta - 2) * torch.digamma(alpha + beta)).sum(-1)
+    return (
+        log_norm
+        - (alpha - 1) * torch.digamma(alpha)
+        - (beta - 1) * torch.digamma(beta)
+        + (alpha + beta - 2) * torch.digamma(alpha + beta)
+    ).sum(-1)
 
 
-def clipped_surrogate(log_prob: Tensor, old_log_prob: Tensor, advantage: Tensor,
-                      clip: float) -> tuple[Tensor, Tensor, Tensor]:
+def clipped_surrogate(
+    log_prob: Tensor, old_log_prob: Tensor, advantage: Tensor, clip: float
+) -> tuple[Tensor, Tensor, Tensor]:
     """PPO's clipped policy loss, Schulman et al. 2017 Eq. 7, negated for minimisation.
 
     log_prob, old_log_prob, advantage: (B,). Returns (loss scalar, clip fraction, approx KL).
@@ -87,7 +93,8 @@ def _hidden(in_dim: int, hidden_dim: int) -> nn.Sequential:
 
 
 class BetaActor(nn.Module):
-    """z (B, D) -> Beta concentrations (B, A) each > 1 (softplus + 1: unimodal, as the public baseline)."""
+    """z (B, D) -> Beta concentrations (B, A) each > 1 (softplus + 1: unimodal, as the public
+    baseline)."""
 
     def __init__(self, repr_dim: int, action_dim: int, hidden_dim: int):
         super().__init__()
@@ -97,7 +104,9 @@ class BetaActor(nn.Module):
 
     def forward(self, z: Tensor) -> tuple[Tensor, Tensor]:
         h = self.body(z)
-        return F.softplus(self.alpha_head(h)).float() + 1.0, F.softplus(self.beta_head(h)).float() + 1.0
+        return F.softplus(self.alpha_head(h)).float() + 1.0, F.softplus(
+            self.beta_head(h)
+        ).float() + 1.0
 
 
 class CategoricalActor(nn.Module):
@@ -127,9 +136,17 @@ class PPOAgent:
     """Actor-critic on a shared encoder; see module docstring. ``stored_shape`` / ``stored_dtype``
     describe what the rollout keeps per step: frames, or features when the encoder is frozen."""
 
-    def __init__(self, cfg: PPOConfig, encoder: nn.Module, obs_shape: tuple, action_space: spaces.Space,
-                 device: torch.device, objective: nn.Module | None = None, precision: str = "fp32",
-                 channels_last: bool = False):
+    def __init__(
+        self,
+        cfg: PPOConfig,
+        encoder: nn.Module,
+        obs_shape: tuple,
+        action_space: spaces.Space,
+        device: torch.device,
+        objective: nn.Module | None = None,
+        precision: str = "fp32",
+        channels_last: bool = False,
+    ):
         self.cfg, self.device, self.precision = cfg, torch.device(device), precision
         self.discrete = isinstance(action_space, spaces.Discrete)
         self.channels_last = channels_last and len(obs_shape) == 3
@@ -139,21 +156,36 @@ class PPOAgent:
         self.frozen = encoder_frozen(encoder)
         repr_dim = int(encoder.repr_dim)
         if self.discrete:
-            self.actor = CategoricalActor(repr_dim, int(action_space.n), cfg.hidden_dim).to(self.device)
+            self.actor = CategoricalActor(repr_dim, int(action_space.n), cfg.hidden_dim).to(
+                self.device
+            )
         else:
-            assert isinstance(action_space, spaces.Box), f"PPO needs a Box or Discrete space, got {action_space}"
+            assert isinstance(action_space, spaces.Box), (
+                f"PPO needs a Box or Discrete space, got {action_space}"
+            )
             self.low = torch.as_tensor(action_space.low, dtype=torch.float32, device=self.device)
-            self.span = torch.as_tensor(action_space.high - action_space.low, dtype=torch.float32, device=self.device)
-            self.actor = BetaActor(repr_dim, int(np.prod(action_space.shape)), cfg.hidden_dim).to(self.device)
+            self.span = torch.as_tensor(
+                action_space.high - action_space.low, dtype=torch.float32, device=self.device
+            )
+            self.actor = BetaActor(repr_dim, int(np.prod(action_space.shape)), cfg.hidden_dim).to(
+                self.device
+            )
         self.critic = Critic(repr_dim, cfg.hidden_dim).to(self.device)
         self.objective = objective.to(self.device) if objective is not None else None
         self.stored_shape = (repr_dim,) if self.frozen else tuple(obs_shape)
         self.stored_dtype = np.float32 if self.frozen else np.dtype(encoder_dtype(obs_shape))
         self.action_shape = () if self.discrete else tuple(action_space.shape)
         self.action_dtype = np.int64 if self.discrete else np.float32
-        params = [p for m in (self.encoder, self.actor, self.critic) for p in m.parameters() if p.requires_grad]
+        params = [
+            p
+            for m in (self.encoder, self.actor, self.critic)
+            for p in m.parameters()
+            if p.requires_grad
+        ]
         self.optimizer = torch.optim.Adam(params, lr=cfg.lr)
-        self.objective_optimizer = self.objective.make_optimizer() if self.objective is not None else None
+        self.objective_optimizer = (
+            self.objective.make_optimizer() if self.objective is not None else None
+        )
 
     # ------------------------------------------------------------ acting
     def _obs_tensor(self, obs: np.ndarray | Tensor) -> Tensor:
@@ -216,8 +248,16 @@ class PPOAgent:
     @torch.no_grad()
     def values(self, stored: Tensor, chunk: int = 512) -> Tensor:
         """V of stored observations (N, ...) -> (N,), in chunks to bound activation memory."""
-        return torch.cat([self.critic(self.features(stored[i : i + chunk].to(self.device)))
-                          for i in range(0, len(stored), chunk)]) if len(stored) else torch.zeros(0)
+        return (
+            torch.cat(
+                [
+                    self.critic(self.features(stored[i : i + chunk].to(self.device)))
+                    for i in range(0, len(stored), chunk)
+                ]
+            )
+            if len(stored)
+            else torch.zeros(0)
+        )
 
     def advantages(self, rollout: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """TD(0) (gae_lambda=0, the study) or GAE advantages and value targets, both (T,)."""
@@ -225,8 +265,15 @@ class PPOAgent:
         next_values = torch.cat([values[1:], values.new_zeros(1)])
         if len(rollout["final_index"]):
             next_values[rollout["final_index"].to(self.device)] = self.values(rollout["final_obs"])
-        return gae(rollout["reward"].to(self.device), values, next_values, rollout["terminated"].to(self.device),
-                   rollout["ends"].to(self.device), self.cfg.gamma, self.cfg.gae_lambda)
+        return gae(
+            rollout["reward"].to(self.device),
+            values,
+            next_values,
+            rollout["terminated"].to(self.device),
+            rollout["ends"].to(self.device),
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+        )
 
     def update(self, rollout: dict[str, Tensor], step: int) -> dict[str, float]:
         """Epochs of shuffled minibatches over one rollout (``RolloutBuffer.tensors()``)."""
@@ -238,7 +285,9 @@ class PPOAgent:
         n_batches = 0
         for _ in range(cfg.epochs):
             for idx in torch.randperm(len(advantage)).split(cfg.batch_size):
-                metrics = self._minibatch(rollout, idx, advantage[idx.to(self.device)], target[idx.to(self.device)])
+                metrics = self._minibatch(
+                    rollout, idx, advantage[idx.to(self.device)], target[idx.to(self.device)]
+                )
                 for key, value in metrics.items():
                     totals[key] = totals.get(key, 0.0) + value
                 n_batches += 1
@@ -247,35 +296,50 @@ class PPOAgent:
         out["ppo/advantage"] = float(advantage.mean())
         return out
 
-    def _minibatch(self, rollout: dict[str, Tensor], idx: Tensor, advantage: Tensor,
-                   target: Tensor) -> dict[str, float]:
+    def _minibatch(
+        self, rollout: dict[str, Tensor], idx: Tensor, advantage: Tensor, target: Tensor
+    ) -> dict[str, float]:
         cfg = self.cfg
         stored = rollout["obs"][idx].to(self.device)
         action = rollout["action"][idx].to(self.device)
         z = self.features(stored)
         log_prob, entropy = self.log_prob_entropy(z, action)
         policy_loss, clip_frac, approx_kl = clipped_surrogate(
-            log_prob, rollout["log_prob"][idx].to(self.device), advantage, cfg.clip)
+            log_prob, rollout["log_prob"][idx].to(self.device), advantage, cfg.clip
+        )
         value = self.critic(z)
-        value_loss = (F.smooth_l1_loss if cfg.value_loss == "smooth_l1" else F.mse_loss)(value, target)
-        loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy.mean()  # Eq. 9
+        value_loss = (F.smooth_l1_loss if cfg.value_loss == "smooth_l1" else F.mse_loss)(
+            value, target
+        )
+        # Schulman et al. 2017, Eq. 9 (value loss and entropy bonus added to the surrogate)
+        loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy.mean()
         metrics = {}
         if self.objective is not None and not self.frozen:
-            aux_loss, metrics = self.objective.loss(self.encoder, self._aux_batch(rollout, idx, action), z=z)
+            aux_loss, metrics = self.objective.loss(
+                self.encoder, self._aux_batch(rollout, idx, action), z=z
+            )
             loss = loss + cfg.aux_weight * aux_loss
         self.optimizer.zero_grad(set_to_none=True)
         if self.objective_optimizer is not None:
             self.objective_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.max_grad_norm > 0:
-            nn.utils.clip_grad_norm_([p for g in self.optimizer.param_groups for p in g["params"]], cfg.max_grad_norm)
+            nn.utils.clip_grad_norm_(
+                [p for g in self.optimizer.param_groups for p in g["params"]], cfg.max_grad_norm
+            )
         self.optimizer.step()
         if self.objective_optimizer is not None:
             self.objective_optimizer.step()
             self.objective.after_update(self.encoder)
-        return {"ppo/policy_loss": float(policy_loss), "ppo/value_loss": float(value_loss),
-                "ppo/entropy": float(entropy.mean()), "ppo/clip_fraction": float(clip_frac),
-                "ppo/approx_kl": float(approx_kl), "ppo/loss": float(loss), **metrics}
+        return {
+            "ppo/policy_loss": policy_loss.item(),
+            "ppo/value_loss": value_loss.item(),
+            "ppo/entropy": entropy.mean().item(),
+            "ppo/clip_fraction": clip_frac.item(),
+            "ppo/approx_kl": approx_kl.item(),
+            "ppo/loss": loss.item(),
+            **metrics,
+        }
 
     def log_prob_entropy(self, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         """Log-probability of stored ``action`` and the policy entropy at ``z``: both (B,)."""
@@ -325,9 +389,25 @@ def encoder_dtype(obs_shape: tuple) -> type:
     return np.uint8 if len(obs_shape) == 3 else np.float32
 
 
-def make_ppo(cfg: PPOConfig, encoder: nn.Module, obs_shape: tuple, action_space: spaces.Space,
-             device: torch.device | str, objective: nn.Module | None = None, precision: str = "fp32",
-             channels_last: bool = False) -> PPOAgent:
-    """Build a PPO agent around ``encoder`` (frozen or trainable) for ``action_space`` (Box or Discrete)."""
-    return PPOAgent(cfg, encoder, tuple(obs_shape), action_space, torch.device(device), objective,
-                    precision, channels_last)
+def make_ppo(
+    cfg: PPOConfig,
+    encoder: nn.Module,
+    obs_shape: tuple,
+    action_space: spaces.Space,
+    device: torch.device | str,
+    objective: nn.Module | None = None,
+    precision: str = "fp32",
+    channels_last: bool = False,
+) -> PPOAgent:
+    """Build a PPO agent around ``encoder`` (frozen or trainable) for ``action_space`` (Box or
+    Discrete)."""
+    return PPOAgent(
+        cfg,
+        encoder,
+        tuple(obs_shape),
+        action_space,
+        torch.device(device),
+        objective,
+        precision,
+        channels_last,
+    )

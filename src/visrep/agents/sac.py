@@ -59,8 +59,24 @@ class SACConfig:
         if self.k_target < 1 or self.m_q < 1:
             raise ValueError("agent.k_target and agent.m_q must be >= 1")
         for key in ("augment", "svea_augment"):
-            if getattr(self, key) not in augmentations.NAMES:
-                raise ValueError(f"agent.{key}={getattr(self, key)!r}; choose one of: {', '.join(augmentations.NAMES)}")
+            if getattr(self, key) not in AGENT_AUGMENTS:
+                raise ValueError(f"agent.{key}={getattr(self, key)!r}; choose one of: {', '.join(AGENT_AUGMENTS)}")
+
+
+AGENT_AUGMENTS = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
+
+
+def agent_augment(name: str, pad: int):
+    """An augmentation that keeps the input shape, as the RL agents need.
+
+    shift: DrQ's pad-and-crop by ``pad`` pixels; resized_crop: RAD's crop (a random crop of at least
+    H - 2*pad pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
+    """
+    if name == "shift":
+        return augmentations.get("shift", pad=pad)
+    if name == "resized_crop":
+        return lambda x: augmentations.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
+    return augmentations.get(name)
 
 
 def encoder_frozen(encoder: nn.Module) -> bool:
@@ -95,8 +111,8 @@ class SAC:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
-        self.aug = augmentations.get(cfg.augment, pad=cfg.augment_pad)
-        self.svea_aug = augmentations.get(cfg.svea_augment, pad=cfg.augment_pad)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad)
+        self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
 
     @property
     def alpha(self) -> Tensor:
@@ -162,7 +178,7 @@ class SAC:
         obs = self.aug(_repeat(batch.obs, cfg.m_q))
         weights = [1.0 / cfg.m_q] * cfg.m_q  # DrQ: mean over M augmentations
         if cfg.svea:  # Eq. 10: both streams regress on the same unaugmented-next target
-            obs = torch.cat([obs[:size], self.svea_aug(obs[:size])])
+            obs = torch.cat([obs[:size].float(), self.svea_aug(obs[:size]).float()])
             weights = [cfg.svea_alpha, cfg.svea_beta]
         with torch.no_grad() if self.frozen else torch.enable_grad():
             h, z = self._features(self.encoder, obs)

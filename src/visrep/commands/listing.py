@@ -23,7 +23,7 @@ def main(args: argparse.Namespace) -> int:
     if args.what in ("all", "augment"):
         from visrep import augment
 
-        print(f"augmentations: {', '.join(augment.NAMES)}")
+        print(f"augmentations: {', '.join(augment.AUGMENTATIONS)}")
     return 0
 
 

@@ -1,11 +1,11 @@
 """On-policy rollout buffer for PPO (docs/methods/ppo.md, "Rollout buffer").
 
-Holds one rollout of ``capacity`` agent steps: the observation the policy saw (uint8 frames, or float32
-features when the encoder is frozen), the action sample, its log-probability under the behaviour policy,
-the *training* reward and the episode flags. Next observations are not stored twice: s_{t+1} is
-``obs[t+1]`` except where an episode ended at t (terminated or truncated) and at the last slot, where the
-true final observation is kept aside; so the value target bootstraps through truncation correctly.
-"""
+Holds one rollout of ``capacity`` agent steps: the observation the policy saw (uint8 frames, or
+float32 features when the encoder is frozen), the action sample, its log-probability under the
+behaviour policy, the *training* reward and the episode flags. Next observations are not stored
+twice: s_{t+1} is ``obs[t+1]`` except where an episode ended at t (terminated or truncated) and at
+the last slot, where the true final observation is kept aside; so the value target bootstraps
+through truncation correctly."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from torch import Tensor
 
 
 class RolloutBuffer:
-    """Fixed-size rollout storage; ``add`` per agent step, ``tensors`` for the update, ``reset`` after.
+    """Fixed-size rollout storage; ``add`` per agent step, ``tensors`` for the update, ``reset``
+    after.
 
     Args:
         capacity: agent steps per rollout (the study's "buffer size").
@@ -25,8 +26,14 @@ class RolloutBuffer:
         action_dtype: int64 for Discrete, float32 for Box.
     """
 
-    def __init__(self, capacity: int, obs_shape: tuple, obs_dtype: np.dtype | type,
-                 action_shape: tuple, action_dtype: np.dtype | type):
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple,
+        obs_dtype: np.dtype | type,
+        action_shape: tuple,
+        action_dtype: np.dtype | type,
+    ):
         if capacity < 1:
             raise ValueError(f"rollout capacity must be >= 1, got {capacity}")
         self.capacity = int(capacity)
@@ -43,8 +50,16 @@ class RolloutBuffer:
     def full(self) -> bool:
         return self.size == self.capacity
 
-    def add(self, obs: np.ndarray, action: np.ndarray, log_prob: float, reward: float,
-            terminated: bool, truncated: bool, next_obs: np.ndarray) -> None:
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        log_prob: float,
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+        next_obs: np.ndarray,
+    ) -> None:
         """Store one agent step; ``next_obs`` is kept only at an episode end or in the last slot."""
         assert not self.full, "rollout buffer is full: call reset() after the update"
         t = self.size
@@ -71,16 +86,27 @@ class RolloutBuffer:
         """CPU tensors of the stored rollout.
 
         Returns obs (T, ...), action, log_prob (T,), reward (T,), terminated (T,), ends (T,),
-        final_index (K,) int64 and final_obs (K, ...): s_{t+1} of the steps whose next observation is
+        final_index (K,) int64 and final_obs (K, ...): s_{t+1} of the steps whose next observation
+        is
         not ``obs[t+1]`` (episode ends and the last slot).
         """
         n = self.size
         index = sorted(self.final_obs)
-        final = (np.stack([self.final_obs[t] for t in index]) if index
-                 else np.zeros((0, *self.obs.shape[1:]), dtype=self.obs.dtype))
-        arrays = {"obs": self.obs[:n], "action": self.action[:n], "log_prob": self.log_prob[:n],
-                  "reward": self.reward[:n], "terminated": self.terminated[:n], "ends": self.ends[:n],
-                  "final_index": np.asarray(index, dtype=np.int64), "final_obs": final}
+        final = (
+            np.stack([self.final_obs[t] for t in index])
+            if index
+            else np.zeros((0, *self.obs.shape[1:]), dtype=self.obs.dtype)
+        )
+        arrays = {
+            "obs": self.obs[:n],
+            "action": self.action[:n],
+            "log_prob": self.log_prob[:n],
+            "reward": self.reward[:n],
+            "terminated": self.terminated[:n],
+            "ends": self.ends[:n],
+            "final_index": np.asarray(index, dtype=np.int64),
+            "final_obs": final,
+        }
         return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in arrays.items()}
 
     def reset(self) -> None:
@@ -95,5 +121,6 @@ class RolloutBuffer:
 
     @property
     def obs_nbytes(self) -> int:
-        """Bytes of the observation storage alone (frames vs features is the study's memory claim)."""
+        """Bytes of the observation storage alone (frames vs features is the study's memory
+        claim)."""
         return int(self.obs.nbytes)

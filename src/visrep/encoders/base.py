@@ -35,7 +35,7 @@ def normalise_pixels(obs: Tensor) -> Tensor:
 
     The one place visrep divides by 255 (ARCHITECTURE.md, Encoder contract).
     """
-    assert obs.ndim == 4, f"pixel encoders take (B, C, H, W) observations, got shape {tuple(obs.shape)}"
+    assert obs.ndim == 4, f"pixel encoders take (B, C, H, W) observations, got {tuple(obs.shape)}"
     return obs.to(torch.float32) / 255.0
 
 
@@ -78,7 +78,7 @@ class Encoder(nn.Module):
         if self.pixels:
             x = normalise_pixels(obs)
         else:
-            assert obs.is_floating_point(), f"state encoders take float observations, got {obs.dtype}"
+            assert obs.is_floating_point(), f"state encoders take float input, got {obs.dtype}"
             x = obs
         return self.trunk(x).flatten(1)
 
@@ -87,7 +87,7 @@ class Encoder(nn.Module):
         return self.head(self.encode_trunk(obs))
 
     def new_head(self) -> nn.Module:
-        """A freshly initialised head of this encoder's architecture (e.g. the SAC-AE actor's own)."""
+        """A freshly initialised head of this encoder's architecture (e.g. the SAC-AE actor's)."""
         head = make_head(self.trunk_dim, *self._head_spec)
         param = next(self.trunk.parameters(), None)
         return head.to(param.device) if param is not None else head
@@ -141,7 +141,7 @@ def kaiming_init_(module: nn.Module) -> None:
 def read_weights(path: str | Path) -> dict[str, Tensor]:
     """A flat ``name -> tensor`` dict from a ``.safetensors`` file or a torch file (weights_only).
 
-    A torch file may hold the dict itself or wrap it as ``{"state_dict": ...}`` / ``{"model": ...}``.
+    A torch file may hold the dict itself or ``{"state_dict": ...}`` or ``{"model": ...}``.
     """
     path = Path(path)
     if not path.is_file():
@@ -155,7 +155,7 @@ def read_weights(path: str | Path) -> dict[str, Tensor]:
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             state = state[wrapper]
     if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
-        raise ValueError(f"{path} does not hold a state dict of tensors (got {type(state).__name__})")
+        raise ValueError(f"{path} holds no state dict of tensors (got {type(state).__name__})")
     return state
 
 
@@ -198,7 +198,8 @@ def load_state_checked(module: nn.Module, state: dict[str, Tensor], source: str,
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
     mismatched = [f"{k}: file {tuple(state[k].shape)} vs model {tuple(expected[k].shape)}"
-                  for k in sorted(set(state) & set(expected)) if state[k].shape != expected[k].shape]
+                  for k in sorted(set(state) & set(expected))
+                  if state[k].shape != expected[k].shape]
     if missing or unexpected or mismatched:
         raise ValueError(_mismatch_report(source, missing, unexpected, mismatched))
     module.load_state_dict(state, strict=True)
@@ -209,8 +210,8 @@ def _mismatch_report(source: str, missing: list[str], unexpected: list[str],
     def show(keys: list[str]) -> str:
         return ", ".join(keys[:8]) + (f" ... (+{len(keys) - 8})" if len(keys) > 8 else "")
 
-    parts = [f"{name} {len(keys)}: {show(keys)}" for name, keys in
-             (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)) if keys]
+    groups = (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched))
+    parts = [f"{name} {len(keys)}: {show(keys)}" for name, keys in groups if keys]
     return f"weights {source} do not fit the model; " + "; ".join(parts)
 
 
@@ -224,7 +225,8 @@ def load_trunk_weights(encoder: Encoder, path: str | Path) -> None:
     state = read_weights(path)
     whole = bool(state) and all(k.startswith(("trunk.", "head.")) for k in state)
     load_state_checked(encoder.trunk, state, str(path), ignore_prefixes=("fc.", "classifier."),
-                       strip_prefix="trunk." if whole else "", first_conv_key=encoder.first_conv_key)
+                       strip_prefix="trunk." if whole else "",
+                       first_conv_key=encoder.first_conv_key)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -1,7 +1,7 @@
-"""The SAC-AE / DrQ pixel encoder (docs/methods/encoders.md; Yarats et al. 2019 Sec. 5, Kostrikov et al. 2020).
+"""SAC-AE / DrQ pixel encoder (docs/methods/encoders.md; Yarats et al. 2019, Kostrikov et al. 2020).
 
-``depth`` 3x3 convs with ``channels`` filters, stride ``first_stride`` then ``stride``, an activation
-after each; at 9x84x84 with the defaults the trunk is 32x35x35 = 39,200 wide. The head is
+``depth`` 3x3 convs with ``channels`` filters, stride ``first_stride`` then ``stride``, an
+activation after each; at 9x84x84 with the defaults the trunk is 32x35x35 = 39,200 wide. The head is
 Linear(39200, 50) -> LayerNorm -> tanh. The task-adaptation study uses ``depth=6``.
 """
 
@@ -69,7 +69,7 @@ class ConvEncoder(Encoder):
 
 
 def make_conv(cfg: ConvConfig, obs_shape: tuple) -> ConvEncoder:
-    """Build the conv encoder for ``obs_shape`` (C, H, W); load ``cfg.weights`` into the trunk if set."""
+    """Build the conv encoder for ``obs_shape`` (C, H, W); load ``cfg.weights`` if set."""
     encoder = ConvEncoder(cfg, obs_shape)
     if cfg.weights:
         load_trunk_weights(encoder, cfg.weights)

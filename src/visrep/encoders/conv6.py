@@ -1,9 +1,9 @@
-"""The decoupling study's 6-conv CarRacing encoder (docs/methods/ppo.md; study appendix "Model Architecture").
+"""The decoupling study's 6-conv CarRacing encoder (docs/methods/ppo.md; study appendix "Model
+Architecture").
 
-Six ReLU convs: 8 4x4/2, 16 3x3/2, 32 3x3/2, 64 3x3/2, 128 3x3/1, 64 3x3/1. On 4x96x96 the spatial size
-goes 96 -> 47 -> 23 -> 11 -> 5 -> 3 -> 1, so the trunk output is the 64-d latent itself (no head by
-default): 172,472 parameters on a 4-frame stack.
-"""
+Six ReLU convs: 8 4x4/2, 16 3x3/2, 32 3x3/2, 64 3x3/2, 128 3x3/1, 64 3x3/1. On 4x96x96 the spatial
+size goes 96 -> 47 -> 23 -> 11 -> 5 -> 3 -> 1, so the trunk output is the 64-d latent itself (no
+head by default): 172,472 parameters on a 4-frame stack."""
 
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ STRIDES = (2, 2, 2, 2, 1, 1)
 class Conv6Config:
     name: str = "conv6"
     channels: tuple[int, ...] = (8, 16, 32, 64, 128, 64)
-    final_relu: bool = True  # the study: ReLU after every conv; false gives an unbounded latent (VAE mean)
+    # the study: ReLU after every conv; false gives an unbounded latent (the VAE mean)
+    final_relu: bool = True
     feature_dim: int = 0  # 0: z is the flattened trunk (64 at 96x96); >0: Linear -> LayerNorm head
     layer_norm: bool = True
     tanh: bool = False
@@ -31,7 +32,9 @@ class Conv6Config:
 
     def __post_init__(self) -> None:
         if len(self.channels) != len(KERNELS):
-            raise ValueError(f"encoder.channels needs {len(KERNELS)} values, got {list(self.channels)}")
+            raise ValueError(
+                f"encoder.channels needs {len(KERNELS)} values, got {list(self.channels)}"
+            )
         if not 1 <= self.local_layer <= len(KERNELS):
             raise ValueError(f"encoder.local_layer={self.local_layer} must be in 1..{len(KERNELS)}")
         if self.feature_dim < 0:
@@ -39,7 +42,8 @@ class Conv6Config:
 
 
 class Conv6Trunk(nn.Module):
-    """(B, C, 96, 96) float in [0, 1] -> (B, 64, 1, 1); ``layers`` is indexable for local features."""
+    """(B, C, 96, 96) float in [0, 1] -> (B, 64, 1, 1); ``layers`` is indexable for local
+    features."""
 
     def __init__(self, in_channels: int, channels: tuple[int, ...], final_relu: bool):
         super().__init__()

@@ -21,7 +21,7 @@ class IdentityEncoder(Encoder):
     """``forward(obs float (B, D)) -> obs`` unchanged; trunk_dim = repr_dim = D."""
 
     def __init__(self, obs_shape: tuple):
-        assert len(obs_shape) == 1, f"identity encoder needs (D,) state observations, got {obs_shape}"
+        assert len(obs_shape) == 1, f"identity encoder needs (D,) states, got {obs_shape}"
         super().__init__(obs_shape, nn.Identity(), feature_dim=0, layer_norm=False, tanh=False,
                          pixels=False, trunk_dim=int(obs_shape[0]))
 

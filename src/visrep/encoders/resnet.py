@@ -1,4 +1,4 @@
-"""ResNet-18/34 encoders, written here (no torchvision) (docs/methods/encoders.md; He et al. 2016, Table 1).
+"""ResNet-18/34 encoders, no torchvision (docs/methods/encoders.md; He et al. 2016, Table 1).
 
 BasicBlock ResNet with the standard stem (7x7/2 conv, BN, ReLU, 3x3/2 max-pool), taking stacked
 frames (in_channels = obs_shape[0]). ``pool="avg"``: global average pool -> trunk 8 * width (512);

@@ -1,4 +1,4 @@
-"""VGG-11 encoder, written here (no torchvision) (docs/methods/encoders.md; Simonyan & Zisserman 2015, Table 1 "A").
+"""VGG-11 encoder, no torchvision (docs/methods/encoders.md; Simonyan & Zisserman 2015, Table 1 A).
 
 Conv config [64, M, 128, M, 256, 256, M, 512, 512, M, 512, 512, M] of 3x3 pad-1 convs (+ BN if
 ``batch_norm``) and ReLU; five 2x2 max-pools take 84x84 to a 512x2x2 map. ``pool="avg"``: adaptive

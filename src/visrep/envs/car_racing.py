@@ -1,12 +1,14 @@
-"""Gymnasium CarRacing-v3, grey 96x96, frame skip and stack as in the decoupling study (docs/methods/ppo.md).
+"""Gymnasium CarRacing-v3, grey 96x96, frame skip and stack as in the decoupling study
+(docs/methods/ppo.md).
 
-The study used CarRacing-v0 with a frame skip of 8 and a stack of 4 grey frames (appendix). Gymnasium
-1.x only ships v3, whose physics and reward are those of v0 but whose numbers are not interchangeable:
-the env id and the Gymnasium version are recorded in ``env.get_wrapper_attr("env_version")``.
+The study used CarRacing-v0 with a frame skip of 8 and a stack of 4 grey frames (appendix).
+Gymnasium 1.x only ships v3, whose physics and reward are those of v0 but whose numbers are not
+interchangeable: the env id and the Gymnasium version are recorded in
+``env.get_wrapper_attr("env_version")``.
 
-Training-time reward shaping (off by default) never touches the returned reward: the shaped value is put
-in ``info["train_reward"]``, which only the training loop reads; evaluation sums the returned reward.
-"""
+Training-time reward shaping (off by default) never touches the returned reward: the shaped value is
+put in ``info["train_reward"]``, which only the training loop reads; evaluation sums the returned
+reward."""
 
 from __future__ import annotations
 
@@ -26,7 +28,8 @@ BOX2D_HINT = "CarRacing needs: pip install 'visrep[box2d]'"
 
 @dataclass(frozen=True)
 class CarRacingConfig:
-    """CarRacing options. Defaults: the study's appendix (frame skip 8, image stack 4, grey 96x96)."""
+    """CarRacing options. Defaults: the study's appendix (frame skip 8, image stack 4, grey
+    96x96)."""
 
     name: str = "car_racing"
     continuous: bool = True  # False: Discrete(5) (noop, left, right, gas, brake)
@@ -36,13 +39,17 @@ class CarRacingConfig:
     domain_randomize: bool = False
     lap_complete_percent: float = 0.95
     max_episode_frames: int = 1000  # Gymnasium's TimeLimit for v3 (truncation, not termination)
-    # training-only shaping, reported in info["train_reward"] (docs/methods/ppo.md, "Reward shaping")
+    # training-only shaping, reported in info["train_reward"] (docs/methods/ppo.md)
     shaping: bool = False  # remove the -100 leaving-the-field penalty from the training reward
-    no_progress_steps: int = 0  # >0: truncate a *training* episode after this many agent steps < 0 reward
+    # > 0: truncate a *training* episode after this many agent steps that all lost reward
+    no_progress_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.frame_skip < 1 or self.frame_stack < 1:
-            raise ValueError(f"env.frame_skip={self.frame_skip} and env.frame_stack={self.frame_stack} must be >= 1")
+            raise ValueError(
+                f"env.frame_skip={self.frame_skip} and env.frame_stack={self.frame_stack} "
+                "must be >= 1"
+            )
         if self.no_progress_steps < 0:
             raise ValueError(f"env.no_progress_steps={self.no_progress_steps} must be >= 0")
 
@@ -52,12 +59,13 @@ class CarRacingConfig:
 
 
 class TrainReward(gymnasium.Wrapper):
-    """Adds ``info["train_reward"]`` (shaped) and truncates stuck training episodes; reward stays raw.
+    """Adds ``info["train_reward"]`` (shaped) and truncates stuck training episodes; reward stays
+    raw.
 
     Shaping (study's public PPO baseline, xtma/pytorch_car_caring): leaving the playfield terminates
-    with -100; that penalty is removed from the training reward so that an early exit is not scored far
-    below driving slowly. ``no_progress_steps`` ends an episode whose last N agent steps all lost reward
-    (car on grass): it is a truncation, so the value target still bootstraps through it.
+    with -100; that penalty is removed from the training reward so that an early exit is not scored
+    far below driving slowly. ``no_progress_steps`` ends an episode whose last N agent steps all
+    lost reward (car on grass): it is a truncation, so the value target still bootstraps through it.
     """
 
     def __init__(self, env: gymnasium.Env, shaping: bool, no_progress_steps: int):
@@ -74,10 +82,15 @@ class TrainReward(gymnasium.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         train_reward = float(reward)
         if self.shaping and terminated and not info.get("lap_finished", False):
-            train_reward += 100.0  # terminated without finishing the lap: the car left the playfield
+            # terminated without finishing the lap: the car left the playfield
+            train_reward += 100.0
         if self.no_progress_steps:
             self._recent.append(float(reward))
-            if len(self._recent) == self.no_progress_steps and max(self._recent) < 0 and not terminated:
+            if (
+                len(self._recent) == self.no_progress_steps
+                and max(self._recent) < 0
+                and not terminated
+            ):
                 truncated = True
                 info = {**info, "no_progress": True}
         return obs, reward, terminated, truncated, {**info, "train_reward": train_reward}
@@ -97,9 +110,14 @@ def make_base(cfg: CarRacingConfig, render_mode: str = "rgb_array") -> gymnasium
         import Box2D  # noqa: F401 - only to give the install hint before gymnasium's long message
     except ImportError:
         raise ImportError(BOX2D_HINT) from None
-    return gymnasium.make(ENV_ID, continuous=cfg.continuous, domain_randomize=cfg.domain_randomize,
-                          lap_complete_percent=cfg.lap_complete_percent, render_mode=render_mode,
-                          max_episode_steps=cfg.max_episode_frames)
+    return gymnasium.make(
+        ENV_ID,
+        continuous=cfg.continuous,
+        domain_randomize=cfg.domain_randomize,
+        lap_complete_percent=cfg.lap_complete_percent,
+        render_mode=render_mode,
+        max_episode_steps=cfg.max_episode_frames,
+    )
 
 
 def make_car_racing(cfg: CarRacingConfig, seed: int) -> gymnasium.Env:

@@ -1,4 +1,4 @@
-"""CURL: contrastive unsupervised representations for RL (docs/methods/curl.md; Srinivas et al. 2020).
+"""CURL: contrastive representations for RL (docs/methods/curl.md; Srinivas et al. 2020, Sec. 4).
 
 Anchor = the critic's z of its own augmented view (reused, one encoder pass); positive = a momentum
 key encoder (EMA of the encoder, tau_curl, never trained by gradient) on a second, independent
@@ -9,17 +9,17 @@ The encoder gets the loss's gradient through the agent's critic optimizer; W has
 from __future__ import annotations
 
 import copy
-import inspect
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
 from visrep import augment
-from visrep.agents.targets import soft_update_
 from visrep.objectives.base import Objective
 from visrep.objectives.joint_functional import curl_logits, infonce
 from visrep.types import Batch
+
+SHAPE_KEEPING = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
 
 
 @dataclass(frozen=True)
@@ -35,28 +35,46 @@ class CURLConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.tau <= 1.0:
             raise ValueError(f"objective.tau={self.tau} must be in (0, 1]")
-        if self.augment not in augment.AUGMENTATIONS:
-            raise ValueError(f"objective.augment={self.augment!r}; choose one of: {', '.join(augment.AUGMENTATIONS)}")
+        if self.augment not in SHAPE_KEEPING:
+            raise ValueError(
+                f"objective.augment={self.augment!r}; choose one of: {', '.join(SHAPE_KEEPING)}"
+            )
 
 
 def augmentation(name: str, pad: int):
-    """``augment.get(name)``, passing ``pad`` only to augmentations that take it."""
-    takes_pad = "pad" in inspect.signature(augment.AUGMENTATIONS[name]).parameters
-    return augment.get(name, pad=pad) if takes_pad else augment.get(name)
+    """A shape-keeping augmentation, built as the agent builds its own: shift by ``pad`` (DrQ),
+    resized_crop of at least H - 2 * pad pixels (RAD crop), or ``augment.get(name)``."""
+    if name == "shift":
+        return augment.get("shift", pad=pad)
+    if name == "resized_crop":
+        return lambda x: augment.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
+    return augment.get(name)
+
+
+@torch.no_grad()
+def ema_(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target <- (1 - tau) target + tau source for parameters; buffers copied (objectives do not
+    import agents, so this mirrors ``agents.targets.soft_update_``)."""
+    for t, s in zip(target.parameters(), source.parameters(), strict=True):
+        t.lerp_(s, tau)
+    for t, s in zip(target.buffers(), source.buffers(), strict=True):
+        t.copy_(s)
 
 
 class CURL(Objective):
-    """InfoNCE between the critic's z (anchor) and a momentum encoder's z of another view (positive)."""
+    """InfoNCE between the critic's z (anchor) and a momentum encoder's z of another view."""
 
     def __init__(self, cfg: CURLConfig, encoder: nn.Module):
         super().__init__()
         self.cfg, self.lr = cfg, cfg.lr
-        # a copy, not a view: the key encoder moves only by after_update's EMA (tau), never by gradient
+        # a copy, not a view: the key encoder moves only by after_update's EMA, never by gradient
         self.key_encoder = copy.deepcopy(encoder).requires_grad_(False)
         self.weight = nn.Parameter(torch.rand(encoder.repr_dim, encoder.repr_dim))  # CURL's W init
         self.aug = augmentation(cfg.augment, cfg.augment_pad)
 
-    def loss(self, encoder: nn.Module, batch: Batch, z: Tensor | None = None) -> tuple[Tensor, dict[str, float]]:
+    def loss(
+        self, encoder: nn.Module, batch: Batch, z: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
         """z: (B, D) the critic's encoder(aug(obs)) with grad (computed on a fresh view if None)."""
         if z is None:
             z = encoder(self.aug(batch.obs))
@@ -64,12 +82,19 @@ class CURL(Objective):
             z_positive = self.key_encoder(self.aug(batch.obs)).float()
         logits = curl_logits(z.float(), z_positive, self.weight)
         loss = infonce(logits)
-        accuracy = (logits.argmax(dim=1) == torch.arange(len(logits), device=logits.device)).float().mean()
+        accuracy = (
+            (logits.argmax(dim=1) == torch.arange(len(logits), device=logits.device)).float().mean()
+        )
         return loss, {"curl/loss": loss.item(), "curl/accuracy": accuracy.item()}
 
     def after_update(self, encoder: nn.Module) -> None:
         """key <- (1 - tau) key + tau encoder (CURL / MoCo momentum update)."""
-        soft_update_(self.key_encoder, encoder, self.cfg.tau)
+        ema_(self.key_encoder, encoder, self.cfg.tau)
+
+    @torch.no_grad()
+    def sync_targets(self, encoder: nn.Module) -> None:
+        """key <- encoder exactly (``visrep.transfer`` loaded the encoder, not this objective)."""
+        self.key_encoder.load_state_dict(encoder.state_dict())
 
     def make_optimizer(self) -> torch.optim.Optimizer:
         """Adam over W only (the key encoder has no gradient; the encoder is the critic's)."""
@@ -79,5 +104,7 @@ class CURL(Objective):
 def make_curl(cfg: CURLConfig, encoder: nn.Module, obs_shape: tuple, action_shape: tuple) -> CURL:
     """The CURL objective; its key encoder starts as a copy of ``encoder``."""
     if len(obs_shape) != 3:
-        raise ValueError(f"objective curl needs pixel observations (C, H, W), got shape {tuple(obs_shape)}")
+        raise ValueError(
+            f"objective curl needs pixel observations (C, H, W), got shape {tuple(obs_shape)}"
+        )
     return CURL(cfg, encoder)

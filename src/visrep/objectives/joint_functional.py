@@ -10,12 +10,14 @@ import torch.nn.functional as F
 from torch import Tensor
 
 
-def rae_target(obs: Tensor, bits: int = 5, noise: bool = True, generator: torch.Generator | None = None) -> Tensor:
+def rae_target(
+    obs: Tensor, bits: int = 5, noise: bool = True, generator: torch.Generator | None = None
+) -> Tensor:
     """SAC-AE reconstruction target (Yarats et al. 2019, ``preprocess_obs``): pixels to [-0.5, 0.5).
 
     obs: (B, C, H, W) uint8 or float pixel scale [0, 255]. ``bits`` < 8 first reduces the bit depth
-    (floor(x / 2**(8 - bits))); ``noise`` adds uniform dequantisation noise of one bin. With bits=8 and
-    noise=False this is exactly x / 256 - 0.5 (256 bins, so the top value maps just below 0.5).
+    (floor(x / 2**(8 - bits))); ``noise`` adds uniform dequantisation noise of one bin. With bits=8
+    and noise=False this is exactly x / 256 - 0.5 (256 bins, so the top value maps just below 0.5).
     Returns float32 (B, C, H, W).
     """
     assert 1 <= bits <= 8, f"bits must be in [1, 8], got {bits}"
@@ -45,7 +47,7 @@ def rae_loss_terms(reconstruction: Tensor, target: Tensor, z: Tensor) -> tuple[T
 
 
 def curl_logits(z_anchor: Tensor, z_positive: Tensor, weight: Tensor) -> Tensor:
-    """Bilinear similarities of CURL (Srinivas et al. 2020, Sec. 4.4): logits[i, j] = z_a[i]^T W z_k[j].
+    """Bilinear CURL similarities (Srinivas et al. 2020, Sec. 4.4): logits[i, j] = z_a[i]^T W z_k[j]
 
     z_anchor: (B, D) queries (with grad); z_positive: (B, D) keys (detached, momentum encoder);
     weight: (D, D). Each row has its max subtracted for numerical stability (it changes no softmax).
@@ -66,5 +68,7 @@ def infonce(logits: Tensor) -> Tensor:
 
 def latest_frame(obs: Tensor, frame_channels: int) -> Tensor:
     """The newest frame of a stack (oldest first): (B, S*c, H, W) -> (B, c, H, W)."""
-    assert obs.shape[1] % frame_channels == 0, f"{obs.shape[1]} channels do not split into frames of {frame_channels}"
+    assert obs.shape[1] % frame_channels == 0, (
+        f"{obs.shape[1]} channels do not split into frames of {frame_channels}"
+    )
     return obs[:, -frame_channels:]

@@ -9,6 +9,7 @@ checkpoint survives).
 from __future__ import annotations
 
 import signal
+import sys
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -114,7 +115,8 @@ class OffPolicyTrainer:
                         self.save()
                         c["next_checkpoint"] += cfg.checkpoint_every_frames or cfg.frames
                     if stop.requested:
-                        bar.write(f"stopped at frame {c['frame']}; continue with: visrep train --resume {self.run_dir}")
+                        bar.write(f"stopped at frame {c['frame']}; continue with: visrep train --resume {self.run_dir}",
+                                  file=sys.stderr)
                         return {"stopped": True, "frame": c["frame"]}
                 self.save()
         finally:

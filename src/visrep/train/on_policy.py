@@ -1,9 +1,9 @@
 """On-policy training loop (PPO): rollout, update, evaluate, checkpoint (docs/methods/ppo.md).
 
-Wiring only: env, encoder (pretrained / frozen via ``encoder.checkpoint`` / ``encoder.freeze``), optional
-objective, agent, rollout buffer and logger come from the config. Budgets are environment frames. The
-rollout learns on ``info["train_reward"]`` when the env shapes rewards; evaluation and ``eval.csv`` use
-only the returned raw env reward on a separate env built without shaping.
+Wiring only: env, encoder (pretrained / frozen via ``encoder.checkpoint`` / ``encoder.freeze``),
+optional objective, agent, rollout buffer and logger come from the config. Budgets are environment
+frames. The rollout learns on ``info["train_reward"]`` when the env shapes rewards; evaluation and
+``eval.csv`` use only the returned raw env reward on a separate env built without shaping.
 
 A checkpoint is written right after an update, so it never holds half a rollout; a SIGINT / SIGTERM
 saves the weights and counters (the partial rollout, at most ``rollout_steps`` steps, is dropped).
@@ -23,37 +23,17 @@ import torch
 from visrep import checkpoint, registry, rundir
 from visrep.data.rollout import RolloutBuffer
 from visrep.encoders.pretrained import build_encoder
+from visrep.envs import make_env
 from visrep.log import Logger
+from visrep.train.evaluate import episode_seed, evaluate
 from visrep.utils import resolve_device, rng_state, seed_everything, set_rng_state
 
 EVAL_SEED_OFFSET = 10_000  # eval tracks differ from training tracks
 
 
-def make_env(env_cfg: Any, seed: int):
-    return registry.factory("env", env_cfg.name)(env_cfg, seed)
-
-
 def eval_env_config(env_cfg: Any) -> Any:
     """The env config for evaluation: ``for_eval()`` strips training-only shaping where defined."""
     return env_cfg.for_eval() if hasattr(env_cfg, "for_eval") else env_cfg
-
-
-def evaluate(agent: Any, env: Any, episodes: int, step: int) -> dict[str, float]:
-    """Deterministic-policy episodes on ``env``: the sum of the *returned* env reward only."""
-    returns, lengths = [], []
-    for _ in range(episodes):
-        obs, _ = env.reset()
-        done, total, length = False, 0.0, 0
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, step, eval_mode=True))
-            total += float(reward)  # raw reward: info["train_reward"] is never read here
-            length += 1
-            done = terminated or truncated
-        returns.append(total)
-        lengths.append(length)
-    return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-            "return_min": float(np.min(returns)), "return_max": float(np.max(returns)),
-            "length_mean": float(np.mean(lengths)), "episodes": len(returns)}
 
 
 def build(cfg: Any, device: torch.device) -> tuple[Any, Any, Any, RolloutBuffer]:
@@ -63,12 +43,26 @@ def build(cfg: Any, device: torch.device) -> tuple[Any, Any, Any, RolloutBuffer]
     obs_shape = tuple(env.observation_space.shape)
     encoder = build_encoder(cfg.encoder, obs_shape)
     action_shape = tuple(env.action_space.shape or ())
-    objective = registry.factory("objective", cfg.objective.name)(cfg.objective, encoder, obs_shape, action_shape)
+    objective = registry.factory("objective", cfg.objective.name)(
+        cfg.objective, encoder, obs_shape, action_shape
+    )
     agent = registry.factory("agent", cfg.agent.name)(
-        cfg.agent, encoder, obs_shape, env.action_space, device, objective=objective,
-        precision=cfg.precision, channels_last=cfg.channels_last)
-    buffer = RolloutBuffer(cfg.agent.rollout_steps, agent.stored_shape, agent.stored_dtype,
-                           agent.action_shape, agent.action_dtype)
+        cfg.agent,
+        encoder,
+        obs_shape,
+        env.action_space,
+        device,
+        objective=objective,
+        precision=cfg.precision,
+        channels_last=cfg.channels_last,
+    )
+    buffer = RolloutBuffer(
+        cfg.agent.rollout_steps,
+        agent.stored_shape,
+        agent.stored_dtype,
+        agent.action_shape,
+        agent.action_dtype,
+    )
     return env, eval_env, agent, buffer
 
 
@@ -97,8 +91,11 @@ class _StopFlag:
 
 def _save_best(run_dir: Path, agent: Any, frame: int, return_mean: float) -> None:
     # the study's "best agent": weights at the best 10-episode evaluation, for the 100-episode test
-    state = {"agent": {k: m.state_dict() for k, m in agent.parts().items()}, "frame": int(frame),
-             "return_mean": float(return_mean)}
+    state = {
+        "agent": {k: m.state_dict() for k, m in agent.parts().items()},
+        "frame": int(frame),
+        "return_mean": float(return_mean),
+    }
     tmp = run_dir / "best.pt.tmp"
     torch.save(state, tmp)
     tmp.replace(run_dir / "best.pt")
@@ -125,7 +122,8 @@ def _init_from(cfg: Any, agent: Any) -> None:
 
 
 def run(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
-    """Train PPO for ``cfg.frames`` env frames in ``run_dir``; ``resume`` continues its latest checkpoint.
+    """Train PPO for ``cfg.frames`` env frames in ``run_dir``; ``resume`` continues its latest
+    checkpoint.
 
     Returns a summary: frames, episodes, last and best eval return, wall seconds, interrupted.
     """
@@ -137,8 +135,15 @@ def run(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     env, eval_env, agent, buffer = build(cfg, device)
     repeat = int(env.get_wrapper_attr("action_repeat"))
     logger = Logger(run_dir, tensorboard=cfg.tensorboard)
-    counters = {"frame": 0, "step": 0, "episode": 0, "updates": 0, "best_return": -float("inf"),
-                "next_eval": 0, "next_checkpoint": cfg.checkpoint_every_frames}
+    counters = {
+        "frame": 0,
+        "step": 0,
+        "episode": 0,
+        "updates": 0,
+        "best_return": -float("inf"),
+        "next_eval": 0,
+        "next_checkpoint": cfg.checkpoint_every_frames,
+    }
     if resume and checkpoint.latest(run_dir) is not None:
         state = checkpoint.load(run_dir, map_location=device)
         agent.load_state_dict(state["agent"])
@@ -148,76 +153,126 @@ def run(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     elif cfg.init_from:
         _init_from(cfg, agent)
     _record_env(run_dir, env, agent, buffer)
-    summary = _loop(cfg, run_dir, env, eval_env, agent, buffer, logger, counters, repeat)
+    summary = _Loop(cfg, run_dir, env, eval_env, agent, buffer, logger, counters, repeat).run()
     logger.close()
     env.close()
     eval_env.close()
     return summary
 
 
-def _loop(cfg, run_dir, env, eval_env, agent, buffer, logger, c, repeat) -> dict[str, Any]:
-    from tqdm import tqdm
+class _Loop:
+    """Rollout, update, evaluate, checkpoint (in frames); ``c`` holds the checkpointed counters."""
 
-    start, start_frame, last_eval = time.time(), c["frame"], float("nan")
-    obs, _ = env.reset(seed=cfg.seed + c["episode"])
-    stored = agent.store(obs)
-    ep = {"return": 0.0, "train_return": 0.0, "length": 0}
+    def __init__(self, cfg, run_dir, env, eval_env, agent, buffer, logger, counters, repeat):
+        self.cfg, self.run_dir, self.env, self.eval_env = cfg, run_dir, env, eval_env
+        self.agent, self.buffer, self.logger, self.c, self.repeat = (
+            agent,
+            buffer,
+            logger,
+            counters,
+            repeat,
+        )
+        self.last_eval: dict[str, Any] | None = None
+        self.episode = {"episode_return": 0.0, "episode_train_return": 0.0, "episode_length": 0}
+        self.start, self.start_frame = time.time(), counters["frame"]
 
-    def save() -> None:
-        checkpoint.save(run_dir, c["frame"], {"agent": agent.state_dict(), "counters": dict(c),
-                                              "rng": rng_state()}, keep=cfg.keep_checkpoints)
+    def run(self) -> dict[str, Any]:
+        from tqdm import tqdm
 
-    bar = tqdm(total=cfg.frames, initial=c["frame"], unit="frame", unit_scale=True, disable=not cfg.progress,
-               dynamic_ncols=True, desc="ppo")
-    with _StopFlag() as flag:
-        while True:
-            if c["frame"] >= c["next_eval"]:
-                result = evaluate(agent, eval_env, cfg.eval_episodes, c["step"])
-                last_eval = result["return_mean"]
-                logger.log("eval", c["frame"], result)
-                if last_eval > c["best_return"]:
-                    c["best_return"] = last_eval
-                    _save_best(run_dir, agent, c["frame"], last_eval)
-                c["next_eval"] += cfg.eval_every_frames
-                bar.set_postfix(eval=f"{last_eval:.1f}")
-            if c["frame"] >= cfg.frames or flag.stop:
-                break
-            action, sample, log_prob = agent.explore(stored)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            next_stored = agent.store(next_obs)
-            train_reward = float(info.get("train_reward", reward))
-            buffer.add(stored, sample, log_prob, train_reward, terminated, truncated, next_stored)
-            frames = int(info.get("frames", repeat))
-            c["frame"] += frames
-            c["step"] += 1
-            bar.update(frames)
-            ep["return"] += float(reward)
-            ep["train_return"] += train_reward
-            ep["length"] += 1
-            if terminated or truncated:
-                c["episode"] += 1
-                logger.log("train", c["frame"], {"episode": c["episode"], "episode_return": ep["return"],
-                                                 "episode_train_return": ep["train_return"],
-                                                 "episode_length": ep["length"]})
-                ep = {"return": 0.0, "train_return": 0.0, "length": 0}
-                obs, _ = env.reset()
-                stored = agent.store(obs)
-            else:
-                stored = next_stored
-            if buffer.full:
-                t0 = time.time()
-                metrics = agent.update(buffer.tensors(), c["step"])
-                buffer.reset()
-                c["updates"] += 1
-                fps = (c["frame"] - start_frame) / max(time.time() - start, 1e-9)
-                logger.log("train", c["frame"], {**metrics, "ppo/update_seconds": time.time() - t0,
-                                                 "train/fps": fps, "train/updates": c["updates"]})
-                if cfg.checkpoint_every_frames and c["frame"] >= c["next_checkpoint"]:
-                    save()
-                    c["next_checkpoint"] += cfg.checkpoint_every_frames
-        save()
-    bar.close()
-    wall = time.time() - start
-    return {"frames": c["frame"], "episodes": c["episode"], "updates": c["updates"], "eval_return": last_eval,
-            "best_return": c["best_return"], "wall_seconds": wall, "interrupted": flag.stop,
-            "fps": (c["frame"] - start_frame) / max(wall, 1e-9)}
+        cfg, c = self.cfg, self.c
+        obs, _ = self.env.reset(seed=episode_seed(cfg.seed, c["episode"]))
+        stored = self.agent.store(obs)
+        bar = tqdm(
+            total=cfg.frames,
+            initial=c["frame"],
+            unit="frame",
+            unit_scale=True,
+            disable=not cfg.progress,
+            dynamic_ncols=True,
+            desc="ppo",
+        )
+        with _StopFlag() as flag:
+            while True:
+                self.evaluate_if_due(bar)
+                if c["frame"] >= cfg.frames or flag.stop:
+                    break
+                stored = self.step(stored, bar)
+                if self.buffer.full:
+                    self.update()
+            self.save()
+        bar.close()
+        wall = time.time() - self.start
+        return {
+            "stopped": flag.stop,
+            "frame": c["frame"],
+            "eval": self.last_eval,
+            "episodes": c["episode"],
+            "updates": c["updates"],
+            "best_return": c["best_return"],
+            "wall_seconds": wall,
+            "fps": (c["frame"] - self.start_frame) / max(wall, 1e-9),
+        }
+
+    def step(self, stored: np.ndarray, bar: Any) -> np.ndarray:
+        """One agent step; returns what the rollout stores for the next observation."""
+        agent, c = self.agent, self.c
+        action, sample, log_prob = agent.explore(stored)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        # one encoder pass per step when frozen, reused as the next step's input
+        next_stored = agent.store(next_obs)
+        train_reward = float(info.get("train_reward", reward))
+        self.buffer.add(stored, sample, log_prob, train_reward, terminated, truncated, next_stored)
+        frames = int(info.get("frames", self.repeat))
+        c["frame"] += frames
+        c["step"] += 1
+        bar.update(frames)
+        ep = self.episode
+        ep["episode_return"] += float(reward)  # raw env reward: what evaluation also measures
+        ep["episode_train_return"] += train_reward
+        ep["episode_length"] += 1
+        if not (terminated or truncated):
+            return next_stored
+        c["episode"] += 1
+        self.logger.log("train", c["frame"], {"episode": c["episode"], **ep})
+        self.episode = dict.fromkeys(ep, 0.0)
+        obs, _ = self.env.reset(seed=episode_seed(self.cfg.seed, c["episode"]))
+        return agent.store(obs)
+
+    def update(self) -> None:
+        c, t0 = self.c, time.time()
+        metrics = self.agent.update(self.buffer.tensors(), c["step"])
+        self.buffer.reset()
+        c["updates"] += 1
+        fps = (c["frame"] - self.start_frame) / max(time.time() - self.start, 1e-9)
+        self.logger.log(
+            "train",
+            c["frame"],
+            {
+                **metrics,
+                "ppo/update_seconds": time.time() - t0,
+                "train/fps": fps,
+                "train/updates": c["updates"],
+            },
+        )
+        if self.cfg.checkpoint_every_frames and c["frame"] >= c["next_checkpoint"]:
+            self.save()
+            c["next_checkpoint"] += self.cfg.checkpoint_every_frames
+
+    def evaluate_if_due(self, bar: Any) -> None:
+        cfg, c = self.cfg, self.c
+        if c["frame"] < c["next_eval"]:
+            return
+        video = self.run_dir / "videos" / f"eval_{c['frame']:010d}.mp4" if cfg.save_video else None
+        result = evaluate(self.agent, self.eval_env, cfg.eval_episodes, cfg.seed, c["step"], video)
+        result.pop("returns", None)
+        self.last_eval = result
+        self.logger.log("eval", c["frame"], result)
+        if result["return_mean"] > c["best_return"]:
+            c["best_return"] = result["return_mean"]
+            _save_best(self.run_dir, self.agent, c["frame"], result["return_mean"])
+        c["next_eval"] += cfg.eval_every_frames
+        bar.set_postfix(eval=f"{result['return_mean']:.1f}")
+
+    def save(self) -> None:
+        state = {"agent": self.agent.state_dict(), "counters": dict(self.c), "rng": rng_state()}
+        checkpoint.save(self.run_dir, self.c["frame"], state, keep=self.cfg.keep_checkpoints)

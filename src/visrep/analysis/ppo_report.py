@@ -1,0 +1,167 @@
+"""Decoupling-study reports for PPO runs (docs/methods/decoupled.md, "Reports").
+
+- ``parameter_table``: total vs trainable parameters per part (the study's "88% fewer" claim).
+- ``memory_table``: measured rollout bytes storing frames vs frozen features (the study's Sec. 2.1).
+- ``best_agent_table``: each run's ``best.pt`` evaluated over 100 consecutive episodes without
+  exploration noise on the raw env reward (the study's Tables 1-2 shape).
+
+``python -m visrep.analysis.ppo_report RUN_DIR [RUN_DIR ...] [--episodes 100] [--json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from visrep import rundir
+from visrep.data.rollout import RolloutBuffer
+
+STUDY_TABLE2 = {
+    "Raw-Pixel": "904 ± 22",
+    "VAE-Frameskip": "786 ± 169",
+    "InfoMax-Action": "646 ± 164",
+    "Random-CNN": "72 ± 38",
+}
+
+
+def build_run_agent(run_dir: Path) -> tuple[Any, Any, Any]:
+    """(config, agent, eval env) rebuilt from a run dir's config.yaml (untrained weights)."""
+    from visrep.train.on_policy import build
+    from visrep.utils import resolve_device
+
+    cfg = rundir.load_run_config(run_dir)
+    env, eval_env, agent, _ = build(cfg, resolve_device("cpu"))
+    env.close()
+    return cfg, agent, eval_env
+
+
+def parameter_table(agent: Any) -> dict[str, dict[str, int]]:
+    """Per part and in total: parameters and the ones the RL update trains (requires_grad)."""
+    rows = {}
+    for name, module in agent.parts().items():
+        params = list(module.parameters())
+        rows[name] = {
+            "total": sum(p.numel() for p in params),
+            "trainable": sum(p.numel() for p in params if p.requires_grad),
+        }
+    rows["all"] = {k: sum(r[k] for r in rows.values()) for k in ("total", "trainable")}
+    rows["all"]["frozen_fraction"] = 1.0 - rows["all"]["trainable"] / max(1, rows["all"]["total"])
+    return rows
+
+
+def memory_table(obs_shape: tuple, repr_dim: int, rollout_steps: int, action_shape: tuple) -> dict:
+    """Measured bytes of a full rollout buffer storing uint8 frames vs float32 features."""
+    frames = RolloutBuffer(rollout_steps, obs_shape, np.uint8, action_shape, np.float32)
+    features = RolloutBuffer(rollout_steps, (repr_dim,), np.float32, action_shape, np.float32)
+    return {
+        "rollout_steps": rollout_steps,
+        "frames_bytes": frames.nbytes,
+        "features_bytes": features.nbytes,
+        "frames_obs_bytes": frames.obs_nbytes,
+        "features_obs_bytes": features.obs_nbytes,
+        "ratio": frames.nbytes / features.nbytes,
+    }
+
+
+def evaluate_best(run_dir: Path, episodes: int = 100) -> dict[str, Any]:
+    """A run's ``best.pt`` over ``episodes`` consecutive deterministic episodes, raw reward."""
+    from visrep.train.evaluate import evaluate
+
+    cfg, agent, eval_env = build_run_agent(run_dir)
+    best = torch.load(Path(run_dir) / "best.pt", map_location="cpu", weights_only=True)
+    for name, module in agent.parts().items():
+        module.load_state_dict(best["agent"][name])
+    result = evaluate(agent, eval_env, episodes, cfg.seed + 1, step=0)
+    eval_env.close()
+    result.pop("returns", None)
+    return {
+        "run_dir": str(run_dir),
+        "run_name": cfg.run_name,
+        "best_frame": best["frame"],
+        "best_eval_during_training": best["return_mean"],
+        "episodes": episodes,
+        **result,
+    }
+
+
+def best_agent_table(run_dirs: list[Path], episodes: int = 100) -> list[dict[str, Any]]:
+    return [evaluate_best(Path(d), episodes) for d in run_dirs]
+
+
+def report(run_dirs: list[Path], episodes: int = 100) -> dict[str, Any]:
+    """Parameters and memory (once per run name) and the best-agent table for ``run_dirs``."""
+    out: dict[str, Any] = {"parameters": {}, "memory": {}, "best_agents": []}
+    for run_dir in run_dirs:
+        cfg, agent, eval_env = build_run_agent(Path(run_dir))
+        eval_env.close()
+        out["parameters"].setdefault(cfg.run_name, parameter_table(agent))
+        obs_shape = tuple(agent.encoder.obs_shape)
+        out["memory"].setdefault(
+            cfg.run_name,
+            memory_table(
+                obs_shape, int(agent.encoder.repr_dim), cfg.agent.rollout_steps, agent.action_shape
+            ),
+        )
+    if episodes > 0:
+        out["best_agents"] = best_agent_table([Path(d) for d in run_dirs], episodes)
+    return out
+
+
+def markdown(result: dict[str, Any]) -> str:
+    lines = ["| run | total params | trainable | frozen |", "|---|---|---|---|"]
+    for name, rows in result["parameters"].items():
+        a = rows["all"]
+        lines.append(
+            f"| {name} | {a['total']:,} | {a['trainable']:,} | {100 * a['frozen_fraction']:.1f}% |"
+        )
+    lines += [
+        "",
+        "| run | rollout steps | frames (bytes) | features (bytes) | ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for name, m in result["memory"].items():
+        lines.append(
+            f"| {name} | {m['rollout_steps']} | {m['frames_bytes']:,} | {m['features_bytes']:,} "
+            f"| {m['ratio']:.0f}x |"
+        )
+    if result["best_agents"]:
+        lines += [
+            "",
+            "| run | best at frame | episodes | return (mean ± std) |",
+            "|---|---|---|---|",
+        ]
+        for r in result["best_agents"]:
+            lines.append(
+                f"| {r['run_name']} ({Path(r['run_dir']).name}) | {r['best_frame']} | "
+                f"{r['episodes']} | "
+                f"{r['return_mean']:.0f} ± {r['return_std']:.0f} |"
+            )
+        lines += [
+            "",
+            "Study, Table 2 (CarRacing-v0, not interchangeable with v3): "
+            + ", ".join(f"{k} {v}" for k, v in STUDY_TABLE2.items()),
+        ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="visrep-ppo-report", description=__doc__.splitlines()[0])
+    parser.add_argument("run_dirs", nargs="+", type=Path)
+    parser.add_argument(
+        "--episodes", type=int, default=100, help="0: skip the best-agent evaluation"
+    )
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    result = report(args.run_dirs, args.episodes)
+    print(json.dumps(result, default=str) if args.json else markdown(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,178 @@
+"""``visrep snapshots RUN_DIR``: an eval episode's frames at chosen times, tinted green by reward.
+
+The task-adaptation study's Table 3 (docs/methods/transfer.md): "the more green the agent looks, the
+higher the rewards it receives at that instant". One episode with the policy mean from the run's
+latest checkpoint; frame k is the render *before* agent step k, paired with that step's reward.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+GREEN = np.array([0.0, 255.0, 0.0])
+
+
+def tint(frame: np.ndarray, strength: float, max_alpha: float = 0.6) -> np.ndarray:
+    """Blend an RGB frame toward pure green by ``max_alpha * strength``.
+
+    frame: uint8 (H, W, 3); strength: clipped to [0, 1] (0 leaves the frame unchanged).
+    Returns uint8 (H, W, 3).
+    """
+    assert frame.ndim == 3 and frame.shape[-1] == 3, (
+        f"tint takes (H, W, 3) frames, got {frame.shape}"
+    )
+    alpha = max_alpha * float(np.clip(strength, 0.0, 1.0))
+    out = (1.0 - alpha) * frame.astype(np.float64) + alpha * GREEN
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+def snapshot_strip(
+    frames: np.ndarray, rewards: np.ndarray, reward_max: float, max_alpha: float = 0.6, gap: int = 2
+) -> np.ndarray:
+    """Tint each frame by reward / reward_max and lay them side by side on a white background.
+
+    frames: uint8 (N, H, W, 3); rewards: (N,) step rewards; reward_max > 0: a full tint's reward.
+    Returns uint8 (H, N * W + (N - 1) * gap, 3).
+    """
+    frames = np.asarray(frames)
+    rewards = np.asarray(rewards, dtype=np.float64)
+    assert frames.ndim == 4 and len(frames) == len(rewards) > 0, (frames.shape, rewards.shape)
+    assert reward_max > 0, f"reward_max must be positive, got {reward_max}"
+    n, h, w, _ = frames.shape
+    strip = np.full((h, n * w + (n - 1) * gap, 3), 255, dtype=np.uint8)
+    for i, (frame, reward) in enumerate(zip(frames, rewards)):
+        strip[:, i * (w + gap) : i * (w + gap) + w] = tint(frame, reward / reward_max, max_alpha)
+    return strip
+
+
+def parse_times(text: str) -> list[int]:
+    """``"0,100,200"`` -> [0, 100, 200] (environment frames, action repeat included)."""
+    try:
+        times = sorted({int(t) for t in text.split(",") if t.strip()})
+    except ValueError:
+        raise ValueError(
+            f"--times must be comma-separated integers (frames), got {text!r}"
+        ) from None
+    if not times or times[0] < 0:
+        raise ValueError(f"--times needs non-negative frame numbers, got {text!r}")
+    return times
+
+
+def run_episode(
+    agent, env, steps: set[int], seed: int
+) -> tuple[dict[int, np.ndarray], list[float]]:
+    """One episode with the policy mean; renders only at agent steps in ``steps``.
+
+    Returns ({step: uint8 (H, W, 3) render before that step}, the reward of every step).
+    """
+    obs, _ = env.reset(seed=seed)
+    frames, rewards, done, k = {}, [], False, 0
+    while not done:
+        if k in steps:
+            frames[k] = np.asarray(env.render(), dtype=np.uint8)
+        obs, reward, terminated, truncated, _ = env.step(agent.act(obs, k, eval_mode=True))
+        rewards.append(float(reward))
+        done, k = terminated or truncated, k + 1
+    return frames, rewards
+
+
+def load_agent(run_dir: Path, device: str):
+    """(config, agent with the latest checkpoint's weights, checkpoint path) of a run dir."""
+    import torch
+
+    from visrep import checkpoint, rundir
+    from visrep.train.builders import build_agent, build_env
+
+    cfg = rundir.load_run_config(run_dir)
+    path = checkpoint.latest(run_dir)
+    if path is None:
+        raise FileNotFoundError(f"no checkpoint in {run_dir}/checkpoints")
+    env = build_env(cfg, cfg.seed)
+    agent = build_agent(cfg, env.observation_space, env.action_space, torch.device(device))
+    agent.load_state_dict(checkpoint.load(path, map_location=device)["agent"])
+    env.close()
+    return cfg, agent, path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", type=Path, help="a visrep run dir with a checkpoint")
+    parser.add_argument(
+        "--times", default="", help="env frames, e.g. 0,100,200 (default: 8 evenly spaced)"
+    )
+    parser.add_argument("--out", type=Path, help="PNG path (default: RUN_DIR/snapshots.png)")
+    parser.add_argument(
+        "--reward-max",
+        type=float,
+        default=0.0,
+        help="step reward of a full green tint (default: action repeat; DMC: <= 1 per frame)",
+    )
+    parser.add_argument(
+        "--episode", type=int, default=0, help="eval episode index (seeds as visrep eval)"
+    )
+    parser.add_argument("--device", default="cpu")
+
+
+def main(args: argparse.Namespace) -> int:
+    from visrep.train.builders import build_env
+    from visrep.train.evaluate import episode_seed
+
+    cfg, agent, path = load_agent(args.run_dir, args.device)
+    env = build_env(cfg, cfg.seed + 10_000)  # the loop's eval env
+    repeat = int(env.get_wrapper_attr("action_repeat"))
+    times = parse_times(args.times) if args.times else None
+    if times is None:  # 8 evenly spaced over a 1,000-frame DMC episode
+        times = [int(t) for t in np.linspace(0, 1000 - repeat, 8) // repeat * repeat]
+    steps = {t // repeat for t in times}
+    frames, rewards = run_episode(agent, env, steps, episode_seed(cfg.seed + 7_919, args.episode))
+    kept = [t for t in times if t // repeat in frames]
+    if not kept:
+        raise ValueError(
+            f"--times {times} all fall after the episode's {len(rewards) * repeat} frames"
+        )
+    reward_max = args.reward_max or float(repeat)
+    step_rewards = [rewards[t // repeat] for t in kept]
+    strip = snapshot_strip(
+        np.stack([frames[t // repeat] for t in kept]), np.array(step_rewards), reward_max
+    )
+    out = args.out or args.run_dir / "snapshots.png"
+    save_png(out, strip, kept, step_rewards)
+    record = {
+        "checkpoint": str(path),
+        "times": kept,
+        "rewards": step_rewards,
+        "reward_max": reward_max,
+        "episode_return": float(np.sum(rewards)),
+        "png": str(out),
+    }
+    out.with_suffix(".json").write_text(json.dumps(record, indent=2))
+    dropped = sorted(set(times) - set(kept))
+    print(
+        f"snapshots: {out} (return {record['episode_return']:.1f}; frames {kept}"
+        + (f"; dropped past the episode end: {dropped})" if dropped else ")")
+    )
+    return 0
+
+
+def save_png(path: Path, strip: np.ndarray, times: list[int], rewards: list[float]) -> None:
+    """The strip with a caption 't=<frame> r=<reward>' under each frame (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    height, width = strip.shape[:2]
+    n = len(times)
+    dpi = 100
+    fig = plt.figure(figsize=(max(width, 60 * n) / dpi * 2, height / dpi * 2 + 0.4), dpi=dpi)
+    ax = fig.add_axes((0, 0.4 / (height / dpi * 2 + 0.4), 1, 1 - 0.4 / (height / dpi * 2 + 0.4)))
+    ax.imshow(strip, interpolation="nearest")
+    ax.set_axis_off()
+    for i, (t, r) in enumerate(zip(times, rewards)):
+        fig.text((i + 0.5) / n, 0.02, f"t={t}  r={r:.2f}", ha="center", va="bottom", fontsize=8)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)

@@ -1,0 +1,234 @@
+"""``visrep pretrain PRESET [key=value ...]``: train an encoder with an objective on a frame
+dataset.
+
+Generic over encoders and objectives (docs/methods/decoupled.md): the encoder gets its own Adam
+(``pretrain.lr``), the objective steps its heads with ``make_optimizer``. Batches are stacks of
+``pretrain.stack`` frames spaced ``pretrain.spacing`` apart and their successors ``pretrain.offset``
+frames later. Writes into a run dir: ``encoder.safetensors`` (for ``encoder.checkpoint=``),
+``train.csv`` (per-epoch means), ``loss.png``, ``reconstructions.png`` (objectives that
+reconstruct), ``pretrain.json`` (summary); ``runs/<run_name>/latest`` points at the newest run."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    dataset: str = ""  # a `visrep collect` .npz (or the run dir holding dataset.npz)
+    epochs: float = 10.0  # passes over the dataset's anchors (study: VAE 2000, InfoMax 5000)
+    batch_size: int = 64
+    lr: float = 3e-4  # encoder Adam
+    stack: int = 0  # frames per input; 0: the dataset's frame_stack
+    # frames between stacked frames; 0: the dataset's frame_skip (VAE-Frameskip); 1: VAE
+    spacing: int = 0
+    offset: int = 0  # frames from obs to next_obs; 0: the dataset's frame_skip (one agent step)
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        if self.epochs <= 0 or self.batch_size < 2:
+            raise ValueError(
+                "pretrain.epochs must be > 0 and pretrain.batch_size >= 2 (contrastive negatives)"
+            )
+        if min(self.stack, self.spacing, self.offset) < 0:
+            raise ValueError(
+                "pretrain.stack, spacing and offset must be >= 0 (0: from the dataset)"
+            )
+
+
+def dataset_path(spec: str) -> Path:
+    if not spec:
+        from visrep.config import ConfigError
+
+        raise ConfigError(
+            "pretrain.dataset is empty; pass pretrain.dataset=PATH (from `visrep collect`)"
+        )
+    path = Path(spec)
+    return path / "dataset.npz" if path.is_dir() else path
+
+
+def resolve_geometry(p: PretrainConfig, dataset: Any) -> tuple[int, int, int]:
+    """(stack, spacing, offset) with 0 meaning the dataset's own frame_stack / frame_skip."""
+    stack = p.stack or int(dataset.meta.get("frame_stack", 1))
+    return stack, p.spacing or dataset.frame_skip, p.offset or dataset.frame_skip
+
+
+def pretrain(cfg: Any, run_dir: Path) -> dict[str, Any]:
+    """Train ``cfg.encoder`` with ``cfg.objective`` on ``cfg.pretrain.dataset``; returns a
+    summary."""
+    import numpy as np
+    import torch
+    from tqdm import tqdm
+
+    from visrep import registry
+    from visrep.data.datasets import FrameDataset
+    from visrep.encoders.pretrained import build_encoder, save_encoder
+    from visrep.log import Logger
+    from visrep.utils import autocast, resolve_device, seed_everything
+
+    p = cfg.pretrain
+    seed_everything(cfg.seed)
+    device = resolve_device(cfg.device)
+    dataset = FrameDataset.load(dataset_path(p.dataset))
+    stack, spacing, offset = resolve_geometry(p, dataset)
+    anchors = dataset.anchors(stack, spacing, offset)
+    if len(anchors) < p.batch_size:
+        raise ValueError(
+            f"dataset has {len(anchors)} usable anchors for stack {stack} spacing {spacing} "
+            f"offset {offset}, fewer than batch_size {p.batch_size}"
+        )
+    obs_shape = (stack * dataset.frames.shape[1], *dataset.frames.shape[2:])
+    encoder = build_encoder(dataclasses.replace(cfg.encoder, freeze=False), obs_shape).to(device)
+    objective = registry.factory("objective", cfg.objective.name)(
+        cfg.objective, encoder, obs_shape, tuple(dataset.actions.shape[1:])
+    )
+    if objective is None:
+        raise ValueError("pretraining needs an objective: objective.name=vae | infomax | ...")
+    objective = objective.to(device)
+    optimizers = [torch.optim.Adam(encoder.parameters(), lr=p.lr), objective.make_optimizer()]
+    optimizers = [o for o in optimizers if o is not None]
+    logger = Logger(run_dir, tensorboard=cfg.tensorboard)
+    rng = np.random.default_rng(cfg.seed)
+    per_epoch = len(anchors) // p.batch_size
+    total = max(1, int(round(p.epochs * per_epoch)))
+    sums: dict[str, float] = {}
+    start, it = time.time(), 0
+    bar = tqdm(
+        total=total, unit="it", disable=not cfg.progress, dynamic_ncols=True, desc="pretrain"
+    )
+    while it < total:
+        for index in np.array_split(rng.permutation(anchors), per_epoch):
+            if it >= total:
+                break
+            if hasattr(objective, "set_epoch"):
+                objective.set_epoch(it / per_epoch)
+            batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
+            with autocast(device, cfg.precision):
+                z = encoder(batch.obs)
+                loss, metrics = objective.loss(encoder, batch, z=z)
+            for opt in optimizers:
+                opt.zero_grad(set_to_none=True)
+            loss.backward()
+            for opt in optimizers:
+                opt.step()
+            objective.after_update(encoder)
+            it += 1
+            bar.update(1)
+            for key, value in {"pretrain/loss": loss.item(), **metrics}.items():
+                sums[key] = sums.get(key, 0.0) + value
+            if it % per_epoch == 0 or it == total:
+                n = it % per_epoch or per_epoch
+                row = {k: v / n for k, v in sums.items()}
+                logger.log(
+                    "train", it, {"epoch": it / per_epoch, **row, "seconds": time.time() - start}
+                )
+                bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
+                sums = {}
+    bar.close()
+    logger.close()
+    seconds = time.time() - start
+    final = {k: float(v) for k, v in row.items()}
+    summary = {
+        "objective": dataclasses.asdict(cfg.objective),
+        "dataset": str(dataset_path(p.dataset)),
+        "frames": len(dataset),
+        "stack": stack,
+        "spacing": spacing,
+        "offset": offset,
+        "iterations": it,
+        "epochs": it / per_epoch,
+        "seconds": seconds,
+        "final": final,
+    }
+    save_encoder(
+        run_dir,
+        encoder,
+        dataclasses.asdict(cfg.encoder) | {"checkpoint": "", "freeze": False},
+        obs_shape,
+        extra={"pretrain": summary},
+    )
+    if p.figures:
+        loss_figure(run_dir)
+        if hasattr(objective, "reconstruct"):
+            sample = dataset.batch(
+                anchors[np.linspace(0, len(anchors) - 1, 6).astype(int)], stack, spacing, offset
+            )
+            reconstruction_figure(
+                run_dir, sample.obs, objective.reconstruct(encoder.eval(), sample.obs.to(device))
+            )
+    return summary
+
+
+def loss_figure(run_dir: Path) -> Path:
+    """``loss.png``: every per-epoch loss column of ``train.csv`` against epochs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from visrep.log import read_csv
+
+    rows = read_csv(run_dir / "train.csv")
+    keys = [k for k in rows[0] if k not in ("frame", "epoch", "seconds") and not k.endswith("beta")]
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 2.8), squeeze=False)
+    epochs = [float(r["epoch"]) for r in rows]
+    for ax, key in zip(axes[0], keys):
+        ax.plot(epochs, [float(r[key]) if r[key] else float("nan") for r in rows])
+        ax.set_title(key, fontsize=9)
+        ax.set_xlabel("epoch")
+    fig.tight_layout()
+    fig.savefig(run_dir / "loss.png", dpi=100)
+    plt.close(fig)
+    return run_dir / "loss.png"
+
+
+def reconstruction_figure(run_dir: Path, obs: Any, recon: Any) -> Path:
+    """``reconstructions.png``: each stacked frame of a few inputs (top) over its reconstruction
+    (bottom)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    obs, recon = obs.float().cpu().numpy() / 255.0, recon.float().cpu().numpy()
+    n, c = obs.shape[:2]
+    fig, axes = plt.subplots(2 * n, c, figsize=(1.3 * c, 2.6 * n), squeeze=False)
+    for i in range(n):
+        for j in range(c):
+            for row, image in ((2 * i, obs[i, j]), (2 * i + 1, recon[i, j])):
+                axes[row, j].imshow(image, cmap="gray", vmin=0, vmax=1)
+                axes[row, j].axis("off")
+    fig.suptitle(
+        "input (odd rows) / reconstruction (even rows), one column per stacked frame", fontsize=8
+    )
+    fig.tight_layout()
+    fig.savefig(run_dir / "reconstructions.png", dpi=80)
+    plt.close(fig)
+    return run_dir / "reconstructions.png"
+
+
+def add_arguments(parser: Any) -> None:
+    parser.add_argument("preset", help="pretrain preset, e.g. carracing/pretrain-vae-frameskip")
+    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. pretrain.epochs=2")
+
+
+def main(args: Any) -> int:
+    from visrep import config, rundir
+    from visrep.rundir import write_json
+    from visrep.train.collect import point_latest
+
+    cfg = config.load(args.preset, args.overrides)
+    run_dir = rundir.create_run_dir(cfg)
+    summary = pretrain(cfg, run_dir)
+    write_json(run_dir / "pretrain.json", summary)
+    point_latest(run_dir)
+    final = ", ".join(f"{k}={v:.4g}" for k, v in summary["final"].items())
+    print(
+        f"visrep pretrain: {summary['iterations']} iterations ({summary['epochs']:.1f} epochs) in "
+        f"{summary['seconds']:.0f}s; final {final}; encoder -> {run_dir / 'encoder.safetensors'}"
+    )
+    return 0

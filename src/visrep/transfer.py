@@ -1,0 +1,140 @@
+"""Cross-task transfer: start a run from named parts of another run (docs/methods/transfer.md).
+
+``visrep train PRESET init_from=RUN_DIR init_parts=encoder,actor,critic`` loads exactly the named
+``agent.parts()`` (and the target networks that track them), leaves everything else as freshly
+initialised (other parts, temperature, optimizer states), and records where it came from in
+``init_from.json``. Shapes are checked for every tensor before anything is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from visrep import checkpoint
+from visrep.config import ConfigError
+
+# part -> {agent attribute of a target network: dotted path of the module it tracks}
+TARGETS: dict[str, dict[str, str]] = {
+    "encoder": {"encoder_target": "encoder", "head_target": "encoder.head"},  # SAC / DrQ-v2
+    "critic": {"critic_target": "critic"},
+}
+
+
+class TransferError(ConfigError):
+    """A bad ``init_from`` / ``init_parts``: one line naming the part, tensor and both shapes."""
+
+
+def parse_parts(parts: str, valid: list[str]) -> list[str]:
+    """``"encoder, critic"`` -> ["encoder", "critic"]; unknown, empty: TransferError."""
+    names = [p.strip() for p in parts.split(",") if p.strip()]
+    if not names:
+        raise TransferError(f"init_parts is empty; choose any of: {', '.join(valid)}")
+    unknown = [p for p in names if p not in valid]
+    if unknown:
+        raise TransferError(
+            f"init_parts: unknown part '{unknown[0]}'; valid parts: {', '.join(valid)}"
+        )
+    return list(dict.fromkeys(names))
+
+
+def resolve_source(source: str | Path) -> Path:
+    """A run dir (its latest checkpoint) or a checkpoint file -> the checkpoint file."""
+    path = Path(source)
+    if path.is_dir():
+        found = checkpoint.latest(path)
+        if found is None:
+            raise TransferError(f"init_from={source}: no checkpoint in {path}/checkpoints")
+        return found
+    if not path.is_file():
+        raise TransferError(f"init_from={source}: no such run dir or checkpoint file")
+    return path
+
+
+def check_shapes(
+    part: str, module: nn.Module, state: dict[str, torch.Tensor], source: Path
+) -> None:
+    """Raise TransferError unless ``state`` has exactly ``module``'s tensors, with its shapes."""
+    expected = module.state_dict()
+    for key, tensor in expected.items():
+        if key not in state:
+            raise TransferError(f"init_from: part '{part}' tensor '{key}' is missing from {source}")
+        if tuple(state[key].shape) != tuple(tensor.shape):
+            raise TransferError(
+                f"init_from: part '{part}' tensor '{key}' has shape {tuple(state[key].shape)} in "
+                f"{source} but {tuple(tensor.shape)} in this run"
+            )
+    extra = sorted(set(state) - set(expected))
+    if extra:
+        raise TransferError(
+            f"init_from: part '{part}' tensor '{extra[0]}' from {source} does not exist in this run"
+        )
+
+
+def _module_at(agent, dotted: str) -> nn.Module:
+    module = agent
+    for name in dotted.split("."):
+        module = getattr(module, name)
+    return module
+
+
+def sync_targets(agent, part: str) -> list[str]:
+    """Copy a loaded part into the target networks that track it; returns their names."""
+    synced = []
+    for target_name, tracked in TARGETS.get(part, {}).items():
+        target = getattr(agent, target_name, None)
+        if isinstance(target, nn.Module):
+            target.load_state_dict(_module_at(agent, tracked).state_dict())
+            synced.append(target_name)
+    return synced
+
+
+def init_from(agent, source: str, parts: str, record_dir: Path | None = None) -> dict:
+    """Load ``parts`` (comma list of ``agent.parts()`` keys) from a run dir or checkpoint file.
+
+    Returns and records (``record_dir/init_from.json``) {source, checkpoint, parts, targets, frame}.
+    """
+    agent_parts = agent.parts()
+    names = parse_parts(parts, list(agent_parts))
+    path = resolve_source(source)
+    state = checkpoint.load(path)
+    weights = state.get("agent", {})
+    for name in names:  # check everything before changing anything
+        if name not in weights:
+            raise TransferError(
+                f"init_from: part '{name}' is not in {path} (it holds: "
+                f"{', '.join(k for k in weights if k in agent_parts) or 'no parts'})"
+            )
+        check_shapes(name, agent_parts[name], weights[name], path)
+    targets = []
+    for name in names:
+        agent_parts[name].load_state_dict(weights[name])
+        targets += sync_targets(agent, name)
+    objective = agent_parts.get("objective")
+    if "encoder" in names and "objective" not in names and hasattr(objective, "sync_targets"):
+        objective.sync_targets(
+            agent_parts["encoder"]
+        )  # e.g. CURL's key encoder starts at the loaded encoder
+        targets.append("objective")
+    record = {
+        "source": str(source),
+        "checkpoint": str(path),
+        "parts": names,
+        "targets": targets,
+        "frame": _frame(state, path),
+    }
+    if record_dir is not None:
+        Path(record_dir).mkdir(parents=True, exist_ok=True)
+        (Path(record_dir) / "init_from.json").write_text(json.dumps(record, indent=2))
+    return record
+
+
+def _frame(state: dict, path: Path) -> int | None:
+    counters = state.get("counters", {})
+    if "frame" in counters:
+        return int(counters["frame"])
+    digits = "".join(ch for ch in path.stem if ch.isdigit())
+    return int(digits) if digits else None

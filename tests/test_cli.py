@@ -1,0 +1,112 @@
+"""End to end on the fake env: train, checkpoint round trip, resume equivalence, eval, report, errors."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from visrep import checkpoint, config, rundir
+from visrep.cli import main
+from visrep.train.off_policy import OffPolicyTrainer
+
+FAST = ["progress=false", "tensorboard=false"]
+
+
+def eval_rows(run_dir: Path) -> list[tuple[int, float]]:
+    with (run_dir / "eval.csv").open() as f:
+        return [(int(r["frame"]), float(r["return_mean"])) for r in csv.DictReader(f)]
+
+
+def only_run(root: Path) -> Path:
+    runs = [p.parent for p in root.rglob("config.yaml")]
+    assert len(runs) == 1, runs
+    return runs[0]
+
+
+def test_train_debug_end_to_end(tmp_path):
+    assert main(["train", "debug", f"runs_dir={tmp_path}", "seed=3", *FAST]) == 0
+    run_dir = only_run(tmp_path)
+    for name in ("config.yaml", "manifest.json", "eval.csv", "train.csv"):
+        assert (run_dir / name).is_file(), name
+    rows = eval_rows(run_dir)
+    assert rows[0][0] == 0 and len(rows) >= 2
+    assert checkpoint.latest(run_dir) is not None
+    assert main(["eval", str(run_dir), "episodes=2"]) == 0
+    assert (run_dir / "eval_2ep.json").is_file()
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "curves.png").stat().st_size > 0
+
+
+def test_run_dirs_are_never_overwritten(tmp_path):
+    cfg = config.load("debug", [f"runs_dir={tmp_path}"])
+    assert rundir.create_run_dir(cfg) != rundir.create_run_dir(cfg)
+
+
+def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
+    cfg = config.load("debug", [f"runs_dir={tmp_path}", "frames=500", *FAST])
+    run_dir = rundir.create_run_dir(cfg)
+    trainer = OffPolicyTrainer(cfg, run_dir)
+    trainer.run()
+    other = OffPolicyTrainer(cfg, tmp_path / "other")
+    other.agent.load_state_dict(checkpoint.load(run_dir)["agent"])
+    obs = np.random.default_rng(0).integers(0, 256, trainer.env.observation_space.shape, dtype=np.uint8)
+    assert np.array_equal(trainer.agent.act(obs, 0, True), other.agent.act(obs, 0, True))
+
+
+def test_resume_is_equivalent_to_an_uninterrupted_run(tmp_path):
+    straight = config.load("debug", [f"runs_dir={tmp_path / 'a'}", "seed=7", *FAST])
+    run_a = rundir.create_run_dir(straight)
+    OffPolicyTrainer(straight, run_a).run()
+    half = config.load("debug", [f"runs_dir={tmp_path / 'b'}", "seed=7", "frames=750", *FAST])
+    run_b = rundir.create_run_dir(half)
+    OffPolicyTrainer(half, run_b).run()
+    full = config.from_dict({**half.to_dict(), "frames": straight.frames})
+    OffPolicyTrainer(full, run_b).run(resume=True)
+    assert eval_rows(run_a) == eval_rows(run_b)
+
+
+def test_sigterm_then_resume_matches_straight_run(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    args = [sys.executable, "-m", "visrep.cli", "train", "debug", "seed=7", *FAST]
+    subprocess.run(args + [f"runs_dir={tmp_path / 'a'}"], check=True, env=env, capture_output=True)
+    proc = subprocess.Popen(args + [f"runs_dir={tmp_path / 'b'}"], env=env, stderr=subprocess.PIPE, text=True)
+    run_b = None
+    for _ in range(600):
+        found = list((tmp_path / "b").rglob("train.csv"))
+        if found and len(found[0].read_text().splitlines()) >= 8:
+            run_b = found[0].parent
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    run_b = run_b or only_run(tmp_path / "b")
+    if "stopped at frame" in err:  # it was interrupted (not already finished): resume it
+        subprocess.run([sys.executable, "-m", "visrep.cli", "train", "--resume", str(run_b)], check=True,
+                       env=env, capture_output=True)
+    assert eval_rows(only_run(tmp_path / "a")) == eval_rows(run_b)
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["train", "nosuchpreset"], "unknown preset"),
+    (["train", "debug", "agent.lr=1"], "unknown key 'agent.lr'"),
+    (["train", "debug", "encoder.depth=two"], "must be an integer"),
+    (["frobnicate"], "unknown command"),
+])
+def test_cli_errors_are_one_line(argv, fragment, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert fragment in err and "\n" not in err
+
+
+def test_list_and_help(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "debug" in out and "sac" in out and "dmc" in out
+    assert main([]) == 0

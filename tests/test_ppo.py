@@ -1,0 +1,252 @@
+"""PPO: pure math against hand values, Beta vs torch.distributions, rollout buffer, gradient
+isolation, checkpoints, reward-shaping isolation through the loop, and a short learning check on the
+fake env."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from visrep import config
+from visrep.agents.ppo import PPOConfig, beta_entropy, beta_log_prob, clipped_surrogate, make_ppo
+from visrep.data.rollout import RolloutBuffer
+from visrep.encoders.conv6 import Conv6Config, make_conv6
+from visrep.encoders.identity import IdentityEncoder
+from visrep.encoders.pretrained import freeze_
+from visrep.train import on_policy
+
+
+def test_clipped_surrogate_matches_hand_values():
+    old = torch.zeros(3)
+    new = torch.log(torch.tensor([1.5, 0.5, 1.05]))  # ratios 1.5, 0.5, 1.05
+    adv = torch.tensor([1.0, 1.0, -2.0])
+    loss, clip_frac, _ = clipped_surrogate(new, old, adv, clip=0.2)
+    # min(r A, clip(r) A): 1.5 -> min(1.5, 1.2) = 1.2; 0.5 -> min(0.5, 0.8) = 0.5; 1.05*-2 = -2.1
+    assert loss.item() == pytest.approx(-(1.2 + 0.5 - 2.1) / 3)
+    assert clip_frac.item() == pytest.approx(2 / 3)
+
+
+def test_beta_log_prob_and_entropy_match_torch():
+    alpha, beta = torch.rand(5, 3) * 4 + 1, torch.rand(5, 3) * 4 + 1
+    x = torch.rand(5, 3).clamp(0.01, 0.99)
+    ref = torch.distributions.Beta(alpha, beta)
+    torch.testing.assert_close(beta_log_prob(alpha, beta, x), ref.log_prob(x).sum(-1))
+    torch.testing.assert_close(beta_entropy(alpha, beta), ref.entropy().sum(-1))
+
+
+def _state_agent(cfg: PPOConfig, dim: int = 2, action_space: spaces.Space | None = None):
+    space = action_space or spaces.Box(-1.0, 1.0, (1,), np.float32)
+    return make_ppo(cfg, IdentityEncoder((dim,)), (dim,), space, "cpu")
+
+
+def _rollout(agent, obs, rewards, terminated, truncated, final_obs):
+    buffer = RolloutBuffer(
+        len(obs), agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype
+    )
+    for t in range(len(obs)):
+        buffer.add(
+            obs[t],
+            np.full(agent.action_shape, 0.5, np.float32),
+            0.0,
+            rewards[t],
+            terminated[t],
+            truncated[t],
+            final_obs[t],
+        )
+    return buffer.tensors()
+
+
+def test_td0_advantages_bootstrap_through_truncation_not_termination():
+    agent = _state_agent(PPOConfig(gamma=0.9, gae_lambda=0.0))
+    agent.critic.forward = lambda z: z[:, 0] * 10.0  # V(s) = 10 * s[0], a known critic
+    obs = np.array([[1, 0], [2, 0], [3, 0], [4, 0]], np.float32)
+    nxt = np.array([[2, 0], [5, 0], [4, 0], [6, 0]], np.float32)  # t=1 truncated, t=2 terminated
+    rollout = _rollout(
+        agent,
+        obs,
+        [1.0, 1.0, 1.0, 1.0],
+        [False, False, True, False],
+        [False, True, False, False],
+        nxt,
+    )
+    advantage, target = agent.advantages(rollout)
+    # delta_t = r + gamma * V(s_{t+1}) * (1 - terminated) - V(s_t)
+    expected = [1 + 0.9 * 20 - 10, 1 + 0.9 * 50 - 20, 1 - 30, 1 + 0.9 * 60 - 40]
+    torch.testing.assert_close(advantage, torch.tensor(expected))
+    torch.testing.assert_close(target, torch.tensor(expected) + torch.tensor([10.0, 20, 30, 40]))
+
+
+def test_gae_option_matches_hand_recursion():
+    agent = _state_agent(PPOConfig(gamma=0.5, gae_lambda=0.5))
+    agent.critic.forward = lambda z: torch.zeros(len(z))
+    obs = np.zeros((3, 2), np.float32)
+    rollout = _rollout(agent, obs, [1.0, 2.0, 4.0], [False] * 3, [False] * 3, obs)
+    advantage, _ = agent.advantages(rollout)
+    # A_2 = 4; A_1 = 2 + 0.25 * 4 = 3; A_0 = 1 + 0.25 * 3 = 1.75
+    torch.testing.assert_close(advantage, torch.tensor([1.75, 3.0, 4.0]))
+
+
+def test_frozen_encoder_gets_no_gradient_and_rollout_stores_features():
+    encoder = freeze_(make_conv6(Conv6Config(), (4, 96, 96)))
+    before = {k: v.clone() for k, v in encoder.state_dict().items()}
+    agent = make_ppo(
+        PPOConfig(epochs=2, batch_size=4),
+        encoder,
+        (4, 96, 96),
+        spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32)),
+        "cpu",
+    )
+    assert agent.frozen and agent.stored_shape == (64,) and agent.stored_dtype == np.float32
+    frames = np.random.default_rng(0).integers(0, 255, (8, 4, 96, 96), dtype=np.uint8)
+    buffer = RolloutBuffer(
+        8, agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype
+    )
+    for t in range(8):
+        stored = agent.store(frames[t])
+        _, sample, log_prob = agent.explore(stored)
+        buffer.add(stored, sample, log_prob, 1.0, False, t == 7, agent.store(frames[t]))
+    metrics = agent.update(buffer.tensors(), step=8)
+    assert all(math.isfinite(v) for v in metrics.values()) and "ppo/policy_loss" in metrics
+    assert all(p.grad is None for p in encoder.parameters())
+    for key, value in encoder.state_dict().items():
+        torch.testing.assert_close(value, before[key])
+    frame_bytes = RolloutBuffer(8, (4, 96, 96), np.uint8, (3,), np.float32).obs_nbytes
+    assert buffer.obs_nbytes * 100 < frame_bytes  # 64 float32 vs 36,864 uint8 per step
+
+
+def test_pixel_update_trains_encoder_and_state_dict_round_trip():
+    space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
+    agent = make_ppo(
+        PPOConfig(epochs=1, batch_size=4),
+        make_conv6(Conv6Config(), (4, 96, 96)),
+        (4, 96, 96),
+        space,
+        "cpu",
+    )
+    frames = np.random.default_rng(1).integers(0, 255, (4, 4, 96, 96), dtype=np.uint8)
+    buffer = RolloutBuffer(
+        4, agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype
+    )
+    for t in range(4):
+        _, sample, log_prob = agent.explore(agent.store(frames[t]))
+        buffer.add(frames[t], sample, log_prob, float(t), False, False, frames[(t + 1) % 4])
+    before = agent.encoder.trunk.layers[0][0].weight.clone()
+    agent.update(buffer.tensors(), step=4)
+    assert not torch.equal(before, agent.encoder.trunk.layers[0][0].weight)
+    clone = make_ppo(
+        PPOConfig(epochs=1, batch_size=4),
+        make_conv6(Conv6Config(), (4, 96, 96)),
+        (4, 96, 96),
+        space,
+        "cpu",
+    )
+    clone.load_state_dict(agent.state_dict())
+    for obs in frames:
+        np.testing.assert_array_equal(
+            agent.act(obs, 0, eval_mode=True), clone.act(obs, 0, eval_mode=True)
+        )
+    action = agent.act(frames[0], 0, eval_mode=False)
+    assert space.contains(action), action
+
+
+def test_discrete_policy_acts_and_updates():
+    agent = _state_agent(PPOConfig(epochs=1, batch_size=2), action_space=spaces.Discrete(3))
+    stored = agent.store(np.zeros(2, np.float32))
+    action, sample, log_prob = agent.explore(stored)
+    assert action in (0, 1, 2) and log_prob <= 0
+    assert agent.act(np.zeros(2, np.float32), 0, eval_mode=True) in (0, 1, 2)
+
+
+class _ShapedToy(gymnasium.Wrapper):
+    """Fake env whose training reward is +1000 per step: it must never reach the eval return."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "train_reward": 1000.0}
+
+
+def _fake_cfg(tmp_path, *overrides):
+    base = [
+        "paradigm=on_policy",
+        "env.name=fake",
+        "env.from_pixels=false",
+        "env.frame_stack=1",
+        "env.episode_steps=20",
+        "encoder.name=identity",
+        "agent.name=ppo",
+        "agent.hidden_dim=64",
+        "agent.batch_size=64",
+        "agent.epochs=4",
+        "agent.rollout_steps=200",
+        "agent.lr=0.003",
+        "agent.gamma=0.9",
+        "eval_episodes=10",
+        "progress=false",
+        "tensorboard=false",
+        f"runs_dir={tmp_path}",
+        "checkpoint_every_frames=0",
+    ]
+    data = config._merge({}, config.parse_overrides([*base, *overrides]))
+    return config.from_dict(data)
+
+
+def test_reward_shaping_cannot_reach_eval_return(tmp_path, monkeypatch):
+    real = on_policy.make_env
+    monkeypatch.setattr(
+        on_policy, "make_env", lambda env_cfg, seed: _ShapedToy(real(env_cfg, seed))
+    )
+    cfg = _fake_cfg(tmp_path, "frames=400", "eval_every_frames=200")
+    summary = on_policy.run(cfg, tmp_path, resume=False)
+    from visrep.log import read_csv
+
+    evals = [float(r["return_mean"]) for r in read_csv(tmp_path / "eval.csv")]
+    episodes = [r for r in read_csv(tmp_path / "train.csv") if r.get("episode_return")]
+    assert len(evals) == 3 and all(
+        0 <= e <= 20 for e in evals
+    )  # raw rewards are in [0, 1] per step
+    assert all(float(r["episode_train_return"]) == 20_000 for r in episodes)
+    assert all(float(r["episode_return"]) <= 20 for r in episodes)
+    assert summary["frame"] == 400
+
+
+def test_resume_continues_from_checkpoint(tmp_path):
+    cfg = _fake_cfg(tmp_path, "frames=400", "eval_every_frames=400", "eval_episodes=1")
+    on_policy.run(cfg, tmp_path, resume=False)
+    longer = cfg.replace(frames=800)
+    summary = on_policy.run(longer, tmp_path, resume=True)
+    from visrep.log import read_csv
+
+    assert summary["frame"] == 800 and summary["updates"] == 4  # counted across the resume
+    assert [int(r["frame"]) for r in read_csv(tmp_path / "eval.csv")] == [0, 400, 800]
+
+
+@pytest.mark.parametrize("seed", [1])
+def test_ppo_learns_fake_goal_reaching(tmp_path, seed):
+    """Random Beta policy scores ~12 of 20; a learnt one clearly more (fails if PPO does not
+    learn)."""
+    cfg = _fake_cfg(tmp_path, "frames=6000", "eval_every_frames=6000", f"seed={seed}")
+    summary = on_policy.run(cfg, tmp_path, resume=False)
+    from visrep.log import read_csv
+
+    first, last = (float(r["return_mean"]) for r in read_csv(tmp_path / "eval.csv"))
+    assert last > 16.0 and last > first + 2.0, (first, last, summary)
+
+
+def test_report_counts_trainable_parameters_and_rollout_bytes():
+    from visrep.analysis.ppo_report import memory_table, parameter_table
+
+    space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
+    encoder = freeze_(make_conv6(Conv6Config(), (4, 96, 96)))
+    rows = parameter_table(make_ppo(PPOConfig(), encoder, (4, 96, 96), space, "cpu"))
+    assert rows["encoder"] == {"total": 172_472, "trainable": 0}
+    assert rows["all"]["trainable"] == 7_106 + 6_601  # the study's "around 13K" policy weights
+    memory = memory_table((4, 96, 96), 64, 5000, (3,))
+    assert (
+        memory["frames_obs_bytes"] == 5000 * 4 * 96 * 96
+        and memory["features_obs_bytes"] == 5000 * 256
+    )

@@ -1,0 +1,157 @@
+"""Pretraining math and modules: ELBO terms and InfoNCE by hand, VAE / InfoMax gradients, encoder
+files, and a tiny end-to-end `pretrain` whose encoder loads frozen."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from visrep import config
+from visrep.data.datasets import DatasetWriter
+from visrep.encoders.conv6 import Conv6Config, make_conv6
+from visrep.encoders.pretrained import (
+    build_encoder,
+    encoder_frozen,
+    load_encoder_weights,
+    save_encoder,
+)
+from visrep.objectives import functional as Fn
+from visrep.objectives.stdim import InfoMaxConfig, make_infomax
+from visrep.objectives.vae import VAEConfig, make_vae
+from visrep.types import Batch
+
+
+def test_gaussian_kl_by_hand():
+    mu = torch.tensor([[1.0, 0.0]])
+    logvar = torch.tensor([[0.0, math.log(2.0)]])
+    # 0.5 (1 + 1 - 1 - 0) + 0.5 (0 + 2 - 1 - log 2)
+    assert Fn.gaussian_kl(mu, logvar).item() == pytest.approx(0.5 + 0.5 * (1 - math.log(2)))
+
+
+def test_reconstruction_terms_and_elbo_by_hand():
+    logits, target = torch.zeros(2, 1, 2, 2), torch.full((2, 1, 2, 2), 0.5)
+    torch.testing.assert_close(Fn.bernoulli_nll(logits, target), torch.full((2,), 4 * math.log(2)))
+    mean = torch.ones(1, 3)
+    assert Fn.gaussian_nll(mean, torch.zeros(1, 3)).item() == pytest.approx(1.5)
+    nll, kl = torch.tensor([2.0, 4.0]), torch.tensor([1.0, 3.0])
+    assert Fn.negative_elbo(nll, kl, beta=0.5).item() == pytest.approx((2.5 + 5.5) / 2)
+    z = Fn.reparameterize(
+        torch.tensor([[1.0]]), torch.tensor([[math.log(4.0)]]), noise=torch.tensor([[0.5]])
+    )
+    assert z.item() == pytest.approx(2.0)  # 1 + 2 * 0.5
+    assert [Fn.linear_anneal(e, 10, 1.0) for e in (0, 5, 10, 20)] == [0.0, 0.5, 1.0, 1.0]
+
+
+def _eq1(scores: torch.Tensor) -> float:
+    """Eq. 1 of the decoupling study written out as loops."""
+    k = scores.shape[0]
+    total = 0.0
+    for i in range(k):
+        denominator = sum(math.exp(scores[i, j]) for j in range(k)) / k
+        total += math.log(math.exp(scores[i, i]) / denominator)
+    return -total / k
+
+
+def test_info_nce_matches_eq1_and_bounds():
+    a = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    scores = Fn.dot_scores(a, a)
+    assert Fn.info_nce(scores).item() == pytest.approx(_eq1(scores))
+    assert Fn.info_nce(torch.zeros(4, 4)).item() == pytest.approx(0.0)  # uninformative: MI bound 0
+    assert Fn.info_nce(torch.eye(4) * 50).item() == pytest.approx(
+        -math.log(4), abs=1e-6
+    )  # bound log K
+
+
+def test_global_local_and_local_local_average_over_locations():
+    g, local_a, local_b = torch.randn(3, 2), torch.randn(3, 4, 2), torch.randn(3, 4, 2)
+    gl = np.mean([_eq1(g @ local_b[:, l].T) for l in range(4)])
+    ll = np.mean([_eq1(local_a[:, l] @ local_b[:, l].T) for l in range(4)])
+    assert Fn.global_local_info_nce(g, local_b).item() == pytest.approx(gl, rel=1e-5)
+    assert Fn.local_local_info_nce(local_a, local_b).item() == pytest.approx(ll, rel=1e-5)
+    fmap = torch.arange(12.0).view(1, 3, 2, 2)
+    assert Fn.flatten_locations(fmap)[0, 1].tolist() == [1.0, 5.0, 9.0]
+
+
+def _batch(n=4):
+    obs = torch.randint(0, 255, (n, 4, 96, 96), dtype=torch.uint8)
+    nxt = torch.randint(0, 255, (n, 4, 96, 96), dtype=torch.uint8)
+    return Batch(obs, torch.rand(n, 3), torch.zeros(n, 1), torch.ones(n, 1), nxt)
+
+
+def test_vae_loss_trains_encoder_and_anneals_beta():
+    encoder = make_conv6(Conv6Config(final_relu=False), (4, 96, 96))
+    vae = make_vae(VAEConfig(beta_anneal_epochs=10), encoder, (4, 96, 96), (3,))
+    vae.set_epoch(2.5)
+    loss, metrics = vae.loss(encoder, _batch())
+    loss.backward()
+    assert metrics["vae/beta"] == pytest.approx(0.25) and math.isfinite(loss.item())
+    assert encoder.trunk.layers[0][0].weight.grad.abs().sum() > 0
+    assert vae.reconstruct(encoder, _batch().obs).shape == (4, 4, 96, 96)
+    assert not any(p is q for p in vae.parameters() for q in encoder.parameters())  # heads only
+
+
+@pytest.mark.parametrize("action_weight", [0.0, 1.0])
+def test_infomax_losses_and_gradients(action_weight):
+    encoder = make_conv6(Conv6Config(), (4, 96, 96))
+    objective = make_infomax(InfoMaxConfig(action_weight=action_weight), encoder, (4, 96, 96), (3,))
+    loss, metrics = objective.loss(encoder, _batch(8))
+    loss.backward()
+    assert ("infomax/action" in metrics) == (action_weight > 0) and math.isfinite(loss.item())
+    assert encoder.trunk.layers[0][0].weight.grad.abs().sum() > 0
+
+
+def test_encoder_file_round_trip_and_shape_check(tmp_path):
+    cfg = Conv6Config()
+    encoder = make_conv6(cfg, (4, 96, 96))
+    path = save_encoder(
+        tmp_path, encoder, {"name": "conv6", "channels": list(cfg.channels)}, (4, 96, 96)
+    )
+    other = make_conv6(cfg, (4, 96, 96))
+    load_encoder_weights(other, path)
+    for key, value in encoder.state_dict().items():
+        torch.testing.assert_close(other.state_dict()[key], value)
+    with pytest.raises(ValueError, match="trained on observations"):
+        load_encoder_weights(make_conv6(cfg, (3, 96, 96)), tmp_path)
+
+
+def test_pretrain_end_to_end_then_frozen_load(tmp_path):
+    from visrep.train.pretrain import pretrain
+
+    rng = np.random.default_rng(0)
+    writer = DatasetWriter({"frame_skip": 2, "frame_stack": 4})
+    for _ in range(2):
+        writer.add_episode(
+            rng.integers(0, 255, (14, 1, 96, 96), dtype=np.uint8),
+            rng.random((14, 3)).astype(np.float32),
+            np.zeros(14, np.float32),
+        )
+    data = writer.dataset().save(tmp_path / "d.npz")
+    cfg = config.from_dict(
+        {
+            "encoder": {"name": "conv6", "final_relu": False},
+            "objective": {"name": "vae"},
+            "pretrain": {"dataset": str(data), "epochs": 1, "batch_size": 4, "spacing": 2},
+            "progress": False,
+            "tensorboard": False,
+        }
+    )
+    summary = pretrain(cfg, tmp_path)
+    assert (
+        summary["spacing"] == 2 and summary["offset"] == 2 and summary["iterations"] == 3
+    )  # 6 anchors per episode / batch 4
+    assert (tmp_path / "loss.png").is_file() and (tmp_path / "reconstructions.png").is_file()
+    frozen_cfg = config.from_dict(
+        {
+            "encoder": {
+                "name": "conv6",
+                "final_relu": False,
+                "checkpoint": str(tmp_path),
+                "freeze": True,
+            }
+        }
+    ).encoder
+    encoder = build_encoder(frozen_cfg, (4, 96, 96))
+    assert encoder_frozen(encoder) and not encoder.training
