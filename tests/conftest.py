@@ -8,5 +8,7 @@ torch.set_num_threads(2)
 
 
 @pytest.fixture(autouse=True)
-def _seed():
+def _seed_and_threads():
     torch.manual_seed(0)
+    yield
+    torch.set_num_threads(2)  # a run with torch_threads=N changes the process-wide setting

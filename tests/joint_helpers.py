@@ -34,7 +34,10 @@ def tiny_agent(objective_factory=None, obs_shape: tuple = OBS_SHAPE, seed: int =
 def tiny_batch(size: int = 8, obs_shape: tuple = OBS_SHAPE, seed: int = 0) -> Batch:
     g = torch.Generator().manual_seed(seed)
     if len(obs_shape) == 1:
-        obs, next_obs = torch.randn(size, *obs_shape, generator=g), torch.randn(size, *obs_shape, generator=g)
+        obs, next_obs = (
+            torch.randn(size, *obs_shape, generator=g),
+            torch.randn(size, *obs_shape, generator=g),
+        )
     else:
         obs = torch.randint(0, 256, (size, *obs_shape), generator=g, dtype=torch.uint8)
         next_obs = torch.randint(0, 256, (size, *obs_shape), generator=g, dtype=torch.uint8)
@@ -65,7 +68,9 @@ def update_checking_actor(agent, batch: Batch) -> dict[str, float]:
         before = encoder_grads(agent)
         out = original(h)
         after = encoder_grads(agent)
-        seen["same"] = all((a is None and b is None) or torch.equal(a, b) for a, b in zip(before, after))
+        seen["same"] = all(
+            (a is None and b is None) or torch.equal(a, b) for a, b in zip(before, after)
+        )
         seen["critic_grad"] = any(b is not None and b.abs().sum() > 0 for b in before)
         return out
 

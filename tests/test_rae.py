@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 import torch
-from joint_helpers import OBS_SHAPE, clone_params, same_params, tiny_agent, tiny_batch, tiny_encoder
 from torch import nn
 
+from joint_helpers import OBS_SHAPE, clone_params, same_params, tiny_agent, tiny_batch, tiny_encoder
 from visrep.objectives.autoencoder import RAEConfig, make_rae, start_size
 from visrep.objectives.joint_functional import latest_frame, rae_loss_terms, rae_target
 
@@ -117,7 +117,9 @@ def test_gradient_isolation_in_a_sac_update():
     # the reconstruction loss alone reaches the encoder's convolutions
     loss, _ = agent.objective.loss(agent.encoder, batch)
     loss.backward()
-    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.encoder.trunk.parameters())
+    assert all(
+        p.grad is not None and p.grad.abs().sum() > 0 for p in agent.encoder.trunk.parameters()
+    )
     agent.encoder.zero_grad(set_to_none=True)
     decoder_before = clone_params(agent.objective.decoder)
     metrics = update_checking_actor(agent, batch)

@@ -42,16 +42,34 @@ def parse_parts(parts: str, valid: list[str]) -> list[str]:
 
 
 def resolve_source(source: str | Path) -> Path:
-    """A run dir (its latest checkpoint) or a checkpoint file -> the checkpoint file."""
+    """A checkpoint file, a run dir (its latest checkpoint), or a folder of run dirs such as
+    ``runs/<run_name>/seed1`` (the newest run in it with a checkpoint) -> the checkpoint file."""
     path = Path(source)
-    if path.is_dir():
-        found = checkpoint.latest(path)
-        if found is None:
-            raise TransferError(f"init_from={source}: no checkpoint in {path}/checkpoints")
-        return found
-    if not path.is_file():
+    if path.is_file():
+        return path
+    if not path.is_dir():
         raise TransferError(f"init_from={source}: no such run dir or checkpoint file")
-    return path
+    found = checkpoint.latest(path)
+    if found is None:  # a folder of timestamped run dirs: the newest with a checkpoint
+        runs = sorted((p for p in path.iterdir() if (p / "config.yaml").is_file()), reverse=True)
+        found = next((c for c in map(checkpoint.latest, runs) if c is not None), None)
+    if found is None:
+        raise TransferError(f"init_from={source}: no checkpoint in {path}/checkpoints or its runs")
+    return found
+
+
+def expand_seed(source: str, seed: int | None, record_dir: Path | None) -> str:
+    """Fill a ``{seed}`` placeholder (presets: ``runs/<source run>/seed{seed}``) with the seed,
+    given or read from ``record_dir/config.yaml``."""
+    if "{seed}" not in source:
+        return source
+    if seed is None and record_dir is not None and (Path(record_dir) / "config.yaml").is_file():
+        import yaml
+
+        seed = yaml.safe_load((Path(record_dir) / "config.yaml").read_text()).get("seed")
+    if seed is None:
+        raise TransferError(f"init_from={source} has a {{seed}} placeholder but no seed is known")
+    return source.replace("{seed}", str(seed))
 
 
 def check_shapes(
@@ -92,13 +110,17 @@ def sync_targets(agent, part: str) -> list[str]:
     return synced
 
 
-def init_from(agent, source: str, parts: str, record_dir: Path | None = None) -> dict:
+def init_from(
+    agent, source: str, parts: str, record_dir: Path | None = None, seed: int | None = None
+) -> dict:
     """Load ``parts`` (comma list of ``agent.parts()`` keys) from a run dir or checkpoint file.
 
-    Returns and records (``record_dir/init_from.json``) {source, checkpoint, parts, targets, frame}.
+    ``source`` may hold ``{seed}`` (see ``expand_seed``). Returns and records
+    (``record_dir/init_from.json``) {source, checkpoint, parts, targets, frame}.
     """
     agent_parts = agent.parts()
     names = parse_parts(parts, list(agent_parts))
+    source = expand_seed(str(source), seed, record_dir)
     path = resolve_source(source)
     state = checkpoint.load(path)
     weights = state.get("agent", {})

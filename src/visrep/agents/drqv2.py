@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from visrep.agents.networks import TwinQ, mlp
+from visrep.agents.networks import TwinQ, adam, mlp
 from visrep.agents.sac import AGENT_AUGMENTS, agent_augment
 from visrep.agents.targets import soft_update_, td_target
 from visrep.types import Batch
@@ -86,8 +86,8 @@ class DrQv2:
         self.actor = DeterministicActor(encoder.new_head(), encoder.repr_dim, action_dim, cfg.hidden_dim,
                                         cfg.hidden_depth).to(self.device)
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
-        self.critic_opt = torch.optim.Adam(critic_params, lr=cfg.lr)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.critic_opt = adam(critic_params, lr=cfg.lr)
+        self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
         self.aug = agent_augment(cfg.augment, cfg.augment_pad)
 
     def _trunk(self, obs: Tensor) -> Tensor:

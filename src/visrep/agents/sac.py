@@ -15,7 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from visrep import augment as augmentations
-from visrep.agents.networks import SquashedGaussianActor, TwinQ
+from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam
 from visrep.agents.targets import soft_update_, td_target
 from visrep.types import Batch
 from visrep.utils import autocast
@@ -107,9 +107,9 @@ class SAC:
             for module in (self.encoder, self.encoder_target):
                 module.to(memory_format=torch.channels_last)
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
-        self.critic_opt = torch.optim.Adam(critic_params, lr=cfg.critic_lr)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
+        self.critic_opt = adam(critic_params, lr=cfg.critic_lr)
+        self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
+        self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
         self.aug = agent_augment(cfg.augment, cfg.augment_pad)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)

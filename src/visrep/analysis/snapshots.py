@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 GREEN = np.array([0.0, 255.0, 0.0])
+GAP = 2  # white pixels between frames
 
 
 def tint(frame: np.ndarray, strength: float, max_alpha: float = 0.6) -> np.ndarray:
@@ -31,7 +32,11 @@ def tint(frame: np.ndarray, strength: float, max_alpha: float = 0.6) -> np.ndarr
 
 
 def snapshot_strip(
-    frames: np.ndarray, rewards: np.ndarray, reward_max: float, max_alpha: float = 0.6, gap: int = 2
+    frames: np.ndarray,
+    rewards: np.ndarray,
+    reward_max: float,
+    max_alpha: float = 0.6,
+    gap: int = GAP,
 ) -> np.ndarray:
     """Tint each frame by reward / reward_max and lay them side by side on a white background.
 
@@ -139,7 +144,7 @@ def main(args: argparse.Namespace) -> int:
         np.stack([frames[t // repeat] for t in kept]), np.array(step_rewards), reward_max
     )
     out = args.out or args.run_dir / "snapshots.png"
-    save_png(out, strip, kept, step_rewards)
+    save_png(out, strip, frames[kept[0] // repeat].shape[1], GAP, kept, step_rewards)
     record = {
         "checkpoint": str(path),
         "times": kept,
@@ -157,22 +162,40 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def save_png(path: Path, strip: np.ndarray, times: list[int], rewards: list[float]) -> None:
-    """The strip with a caption 't=<frame> r=<reward>' under each frame (matplotlib, Agg)."""
+def save_png(
+    path: Path,
+    strip: np.ndarray,
+    frame_width: int,
+    gap: int,
+    times: list[int],
+    rewards: list[float],
+    min_height: int = 160,
+) -> None:
+    """The strip, upscaled (nearest) to at least ``min_height`` pixels, with a caption
+    't=<frame> r=<reward>' under each frame (matplotlib, Agg)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    height, width = strip.shape[:2]
-    n = len(times)
-    dpi = 100
-    fig = plt.figure(figsize=(max(width, 60 * n) / dpi * 2, height / dpi * 2 + 0.4), dpi=dpi)
-    ax = fig.add_axes((0, 0.4 / (height / dpi * 2 + 0.4), 1, 1 - 0.4 / (height / dpi * 2 + 0.4)))
-    ax.imshow(strip, interpolation="nearest")
+    scale = max(1, -(-min_height // strip.shape[0]))  # ceil
+    big = strip.repeat(scale, axis=0).repeat(scale, axis=1)
+    dpi, caption = 100, 0.3  # caption band in inches
+    height, width = big.shape[0] / dpi, big.shape[1] / dpi
+    fig = plt.figure(figsize=(width, height + caption), dpi=dpi)
+    ax = fig.add_axes((0, caption / (height + caption), 1, height / (height + caption)))
+    ax.imshow(big, interpolation="nearest", aspect="auto")
     ax.set_axis_off()
     for i, (t, r) in enumerate(zip(times, rewards)):
-        fig.text((i + 0.5) / n, 0.02, f"t={t}  r={r:.2f}", ha="center", va="bottom", fontsize=8)
+        centre = (i * (frame_width + gap) + frame_width / 2) / strip.shape[1]
+        fig.text(
+            centre,
+            0.1 * caption / (height + caption),
+            f"t={t} r={r:.2f}",
+            ha="center",
+            va="bottom",
+            fontsize=8,
+        )
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)

@@ -31,12 +31,17 @@ def make_head(trunk_dim: int, feature_dim: int, layer_norm: bool, tanh: bool) ->
 
 
 def normalise_pixels(obs: Tensor) -> Tensor:
-    """uint8 or float pixel-scale (B, C, H, W) in [0, 255] -> float32 in [0, 1], memory format kept.
+    """uint8 or float pixel-scale (B, C, H, W) in [0, 255] -> float in [0, 1], memory format kept.
+
+    float32, or the autocast dtype (bf16) inside an autocast region.
 
     The one place visrep divides by 255 (ARCHITECTURE.md, Encoder contract).
     """
     assert obs.ndim == 4, f"pixel encoders take (B, C, H, W) observations, got {tuple(obs.shape)}"
-    return obs.to(torch.float32) / 255.0
+    dtype = torch.float32
+    if torch.is_autocast_enabled(obs.device.type):  # the conv casts to this anyway: skip an fp32 copy
+        dtype = torch.get_autocast_dtype(obs.device.type)
+    return obs.to(dtype) / 255.0
 
 
 class Encoder(nn.Module):

@@ -9,3 +9,4 @@ eval_every_frames: 10000
 eval_episodes: 10
 checkpoint_every_frames: 100000
 device: auto
+torch_threads: 1  # small MLPs: one thread beats two (less sync overhead)

@@ -1,0 +1,11 @@
+description: "RAD (Laskin et al. 2020), one augmented view (crop as same-size shift, pad 4), K = M = 1 on walker_walk, 4-layer encoder, 500k frames"
+env: {name: dmc, task: walker_walk, from_pixels: true, size: 84, frame_stack: 3, action_repeat: 2}
+encoder: {name: conv, depth: 4, channels: 32, feature_dim: 50, layer_norm: true, tanh: true}
+agent: {name: sac, batch_size: 128, hidden_dim: 1024, critic_lr: 1.0e-3, actor_lr: 1.0e-3, alpha_lr: 1.0e-4, alpha_beta1: 0.5, init_temperature: 0.1, critic_tau: 0.01, encoder_tau: 0.05, actor_update_every: 2, critic_target_update_every: 2, augment: shift, augment_pad: 4, k_target: 1, m_q: 1}
+replay: {capacity: 100000}
+frames: 500000
+seed_frames: 2000
+eval_every_frames: 10000
+eval_episodes: 10
+checkpoint_every_frames: 100000
+device: auto

@@ -1,0 +1,7 @@
+description: "task-adaptation study: pixel SAC+AE on humanoid_walk from scratch, paper budget (500k frames)"
+base: dmc/walker_walk-sacae
+env: {task: humanoid_walk}
+frames: 500000
+eval_every_frames: 10000
+eval_episodes: 10
+checkpoint_every_frames: 100000

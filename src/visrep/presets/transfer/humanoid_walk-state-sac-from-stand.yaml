@@ -1,0 +1,4 @@
+description: "task-adaptation study: SAC from proprioceptive states on humanoid_walk initialised from a humanoid_stand run (encoder, actor, critic), paper budget"
+base: transfer/humanoid_walk-state-sac
+init_from: runs/transfer-humanoid_stand-state-sac/seed{seed}
+init_parts: encoder,actor,critic

@@ -1,0 +1,7 @@
+description: "task-adaptation study: pixel SVEA on walker_stand from scratch, paper budget (500k frames)"
+base: dmc/walker_walk-svea
+env: {task: walker_stand}
+frames: 500000
+eval_every_frames: 10000
+eval_episodes: 10
+checkpoint_every_frames: 100000

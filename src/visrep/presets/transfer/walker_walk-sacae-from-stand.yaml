@@ -1,0 +1,4 @@
+description: "task-adaptation study: pixel SAC+AE on walker_walk initialised from a walker_stand run (encoder, actor, critic), paper budget"
+base: transfer/walker_walk-sacae
+init_from: runs/transfer-walker_stand-sacae/seed{seed}
+init_parts: encoder,actor,critic

@@ -1,0 +1,5 @@
+description: "SAC from proprioceptive states on walker_walk from scratch, quick CPU scale"
+base: transfer/walker_walk-state-sac
+frames: 100000
+seed_frames: 5000
+checkpoint_every_frames: 50000
