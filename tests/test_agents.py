@@ -134,7 +134,7 @@ def test_drqv2_update_and_isolation():
         p.grad = None
     loss = -agent._q(agent.critic, agent.encoder.head, h, agent.actor(h))[0].mean()
     loss.backward()
-    assert all(p.grad is None for p in agent.encoder.trunk_parameters()) if hasattr(agent.encoder, "trunk_parameters") else True
+    assert all(p.grad is None for p in agent.encoder.trunk.parameters())
 
 
 def test_drqv2_std_schedule():

@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 
 from visrep import config
@@ -12,9 +14,9 @@ def test_debug_preset_loads_and_overrides():
 
 def test_config_is_frozen():
     cfg = config.load("debug")
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.seed = 3
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.agent.batch_size = 3
 
 

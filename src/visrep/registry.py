@@ -61,5 +61,6 @@ def _row(section: str, name: str) -> tuple[str, str]:
     if name not in table:
         from visrep.config import ConfigError, close_match_hint
 
-        raise ConfigError(f"unknown {section} '{name}'{close_match_hint(name, table)}; choose one of: {', '.join(sorted(table))}")
+        hint = close_match_hint(name, table)
+        raise ConfigError(f"unknown {section} '{name}'{hint}; choose one of: {', '.join(sorted(table))}")
     return table[name]

@@ -12,7 +12,8 @@ LOOPS = {"off_policy": "visrep.train.off_policy:run", "on_policy": "visrep.train
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("preset", nargs="?", default="quick", help="builtin preset name or a .yaml path (default: quick)")
+    parser.add_argument("preset", nargs="?", default="quick",
+                        help="builtin preset name or a .yaml path (default: quick)")
     parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. seed=3 agent.batch_size=64")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a stopped run from its latest checkpoint")
 

@@ -22,8 +22,7 @@ from visrep.config import Config
 from visrep.log import Logger
 from visrep.train.builders import build_agent, build_env, frame_shape, random_action
 from visrep.train.evaluate import episode_seed, evaluate
-from visrep.utils import (generator_state, resolve_device, rng_state, seed_everything, set_generator_state,
-                          set_rng_state)
+from visrep.utils import generator_state, resolve_device, rng_state, seed_everything, set_generator_state, set_rng_state
 
 
 class _Stop:
