@@ -30,8 +30,10 @@ def only_run(root: Path) -> Path:
 
 
 def test_train_debug_end_to_end(tmp_path):
-    assert main(["train", "debug", f"runs_dir={tmp_path}", "seed=3", *FAST]) == 0
+    assert main(["train", "debug", f"runs_dir={tmp_path}", "seed=3", "progress=false", "tensorboard=true",
+                 "save_video=true"]) == 0
     run_dir = only_run(tmp_path)
+    assert list((run_dir / "videos").glob("*.mp4")) and list((run_dir / "tb").iterdir())
     for name in ("config.yaml", "manifest.json", "eval.csv", "train.csv"):
         assert (run_dir / name).is_file(), name
     rows = eval_rows(run_dir)

@@ -45,13 +45,31 @@ def main(argv: list[str] | None = None) -> int:
     command_parser = argparse.ArgumentParser(prog=f"visrep {name}", description=COMMANDS[name][1])
     registry.resolve(f"{module}:add_arguments")(command_parser)
     args = command_parser.parse_args(argv[1:])
-    from visrep.config import ConfigError
-
     try:
         return int(registry.resolve(f"{module}:main")(args) or 0)
-    except ConfigError as err:
-        print(f"visrep {name}: {err}", file=sys.stderr)
+    except USER_ERRORS as err:  # bad input: one line naming cause and fix (VISREP_DEBUG=1: traceback)
+        if os.environ.get("VISREP_DEBUG"):
+            raise
+        print(f"visrep {name}: {type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}", file=sys.stderr)
         return 2
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from visrep.checkpoint import CheckpointError
+    from visrep.config import ConfigError
+
+    errors: list[type[BaseException]] = [ConfigError, CheckpointError, FileNotFoundError, ImportError,
+                                         FloatingPointError, ValueError]
+    try:
+        from visrep.data.datasets import DatasetError
+
+        errors.append(DatasetError)
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+USER_ERRORS = _user_errors()
 
 
 if __name__ == "__main__":

@@ -16,13 +16,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-render", action="store_true", help="throughput: skip the dm_control render timing")
+    parser.add_argument("--steps", type=int, default=512, help="ppo: agent steps per measure")
+    parser.add_argument("--no-sb3", action="store_true", help="ppo: skip stable-baselines3")
 
 
 def main(args: argparse.Namespace) -> int:
     if args.which == "throughput":
         result = registry.resolve(BENCHES["throughput"])(args.batch_size, args.repeats, not args.no_render)
     else:
-        result = registry.resolve(BENCHES[args.which])()
+        result = registry.resolve(BENCHES[args.which])(args.steps, 0, not args.no_sb3)
     if args.json:
         print(json.dumps(result))
     else:

@@ -11,6 +11,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("report"), help="output folder (default: ./report)")
     parser.add_argument("--metric", default="return_mean", help="eval.csv column to plot")
     parser.add_argument("--title", default="")
+    parser.add_argument("--best-agent", type=int, default=0, metavar="EPISODES",
+                        help="also evaluate each run's best agent over EPISODES consecutive episodes without "
+                             "exploration noise, with trainable-parameter and rollout-memory tables "
+                             "(the CarRacing study's Tables 1-2; e.g. --best-agent 100)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -25,6 +29,11 @@ def main(args: argparse.Namespace) -> int:
     plot(groups, args.out / "curves.png", args.title)
     table = markdown_table(groups)
     (args.out / "final_returns.md").write_text(table)
+    if args.best_agent > 0:
+        from visrep.analysis.ppo_report import markdown, report
+
+        table += "\n" + markdown(report(runs, episodes=args.best_agent))
+        (args.out / "final_returns.md").write_text(table)
     print(table)
     print(f"wrote {args.out / 'curves.png'} and {args.out / 'final_returns.md'}")
     return 0

@@ -2,7 +2,7 @@
 
 ``depth`` 3x3 convs with ``channels`` filters, stride ``first_stride`` then ``stride``, an
 activation after each; at 9x84x84 with the defaults the trunk is 32x35x35 = 39,200 wide. The head is
-Linear(39200, 50) -> LayerNorm -> tanh. The task-adaptation study uses ``depth=6``.
+Linear(39200, 50) -> LayerNorm -> tanh. The task-adaptation study's appendix also means 4 (SAC-AE's 2 + 2).
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ class ConvConfig:
     tanh: bool = True
     activation: Literal["relu", "elu"] = "relu"
     weights: str = ""  # optional local file (safetensors or torch) with trunk weights
+    checkpoint: str = ""  # encoder file from `visrep pretrain` (or its run dir) to load
+    freeze: bool = False  # requires_grad False + eval(): the encoder stops learning
 
     def __post_init__(self) -> None:
         for key in ("depth", "channels", "kernel", "first_stride", "stride"):

@@ -15,6 +15,8 @@ from visrep.encoders.base import Encoder
 @dataclass(frozen=True)
 class IdentityConfig:
     name: str = "identity"
+    checkpoint: str = ""  # encoder file from `visrep pretrain` (or its run dir) to load
+    freeze: bool = False  # requires_grad False + eval(): the encoder stops learning
 
 
 class IdentityEncoder(Encoder):

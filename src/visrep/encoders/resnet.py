@@ -30,6 +30,8 @@ class ResNetConfig:
     tanh: bool = False
     pool: Literal["avg", "flatten"] = "avg"
     weights: str = ""  # optional local file (safetensors or torch) with trunk weights
+    checkpoint: str = ""  # encoder file from `visrep pretrain` (or its run dir) to load
+    freeze: bool = False  # requires_grad False + eval(): the encoder stops learning
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.feature_dim < 0:

@@ -11,3 +11,4 @@ checkpoint_every_frames: 500
 log_every_frames: 250
 tensorboard: false
 device: cpu
+torch_threads: 1  # tiny networks: one thread avoids sync overhead and oversubscription

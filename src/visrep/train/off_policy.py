@@ -62,10 +62,6 @@ class OffPolicyTrainer:
         frame_stack = int(self.env.get_wrapper_attr("frame_stack"))
         obs_space, action_space = self.env.observation_space, self.env.action_space
         self.agent = build_agent(cfg, obs_space, action_space, self.device)
-        if cfg.init_from:  # cross-task transfer: start from another run's weights (visrep.transfer)
-            from visrep.transfer import init_from
-
-            init_from(self.agent, cfg.init_from, cfg.init_parts, record_dir=self.run_dir)
         self.frame_shape = frame_shape(obs_space.shape, frame_stack)
         self.replay = ReplayBuffer(cfg.replay.capacity, self.frame_shape, frame_stack, tuple(action_space.shape),
                                    n_step=cfg.replay.n_step, gamma=cfg.replay.gamma, frame_dtype=obs_space.dtype,
@@ -100,6 +96,10 @@ class OffPolicyTrainer:
     def run(self, resume: bool = False) -> dict:
         if resume:
             self.restore()
+        elif self.cfg.init_from:  # cross-task transfer: start from another run's weights (visrep.transfer)
+            from visrep.transfer import init_from
+
+            init_from(self.agent, self.cfg.init_from, self.cfg.init_parts, record_dir=self.run_dir, seed=self.cfg.seed)
         c, cfg = self.counters, self.cfg
         bar = _progress(cfg, c["frame"])
         self._tick = (time.perf_counter(), c["frame"])

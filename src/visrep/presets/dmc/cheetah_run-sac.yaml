@@ -1,6 +1,6 @@
-description: pixel SAC on cheetah_run with the task-adaptation study's appendix table (6-layer conv encoder, batch 128), 500k frames
+description: pixel SAC on cheetah_run with the task-adaptation study's appendix table (4-layer conv encoder as in SAC-AE, batch 128), 500k frames
 env: {name: dmc, task: cheetah_run, from_pixels: true, size: 84, frame_stack: 3, action_repeat: 4}
-encoder: {name: conv, depth: 6, channels: 32, feature_dim: 50, tanh: true}
+encoder: {name: conv, depth: 4, channels: 32, feature_dim: 50, tanh: true}
 agent: {name: sac, batch_size: 128}
 replay: {capacity: 100000}
 frames: 500000

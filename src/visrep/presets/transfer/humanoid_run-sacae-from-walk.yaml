@@ -1,4 +1,4 @@
-description: "task-adaptation study: pixel SAC+AE on humanoid_run initialised from a humanoid_walk run (encoder, actor, critic), paper budget"
+description: "task-adaptation study: pixel SAC+AE on humanoid_run initialised from a humanoid_walk run (encoder, actor, critic, decoder), paper budget"
 base: transfer/humanoid_run-sacae
 init_from: runs/transfer-humanoid_walk-sacae/seed{seed}
-init_parts: encoder,actor,critic
+init_parts: encoder,actor,critic,objective

@@ -1,4 +1,4 @@
-description: "task-adaptation study: pixel SAC+AE on humanoid_walk initialised from a humanoid_stand run (encoder, actor, critic), paper budget"
+description: "task-adaptation study: pixel SAC+AE on humanoid_walk initialised from a humanoid_stand run (encoder, actor, critic, decoder), paper budget"
 base: transfer/humanoid_walk-sacae
 init_from: runs/transfer-humanoid_stand-sacae/seed{seed}
-init_parts: encoder,actor,critic
+init_parts: encoder,actor,critic,objective

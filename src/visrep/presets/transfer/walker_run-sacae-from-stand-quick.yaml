@@ -1,4 +1,4 @@
 description: "pixel SAC+AE on walker_run initialised from the quick walker_stand run, quick CPU scale"
 base: transfer/walker_run-sacae-quick
 init_from: runs/transfer-walker_stand-sacae-quick/seed{seed}
-init_parts: encoder,actor,critic
+init_parts: encoder,actor,critic,objective
