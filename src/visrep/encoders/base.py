@@ -41,7 +41,9 @@ def normalise_pixels(obs: Tensor) -> Tensor:
     dtype = torch.float32
     if torch.is_autocast_enabled(obs.device.type):  # the conv casts to this anyway: skip an fp32 copy
         dtype = torch.get_autocast_dtype(obs.device.type)
-    return obs.to(dtype) / 255.0
+    x = obs.to(dtype)
+    # one pass: scale in place when the conversion made a fresh tensor (not the caller's float input)
+    return x.mul_(1.0 / 255.0) if x is not obs else x / 255.0
 
 
 class Encoder(nn.Module):
