@@ -8,7 +8,6 @@ checkpoint survives).
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from collections import defaultdict
@@ -22,29 +21,8 @@ from visrep.config import Config
 from visrep.log import Logger
 from visrep.train.builders import build_agent, build_env, frame_shape, random_action
 from visrep.train.evaluate import episode_seed, evaluate
+from visrep.train.signals import StopRequest
 from visrep.utils import generator_state, resolve_device, rng_state, seed_everything, set_generator_state, set_rng_state
-
-
-class _Stop:
-    """Signal flag: first signal asks for a clean stop at the episode end, the second interrupts."""
-
-    def __init__(self):
-        self.requested = False
-        self._old = {}
-
-    def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-
-    def __exit__(self, *exc):
-        for sig, handler in self._old.items():
-            signal.signal(sig, handler)
 
 
 class OffPolicyTrainer:
@@ -104,7 +82,7 @@ class OffPolicyTrainer:
         bar = _progress(cfg, c["frame"])
         self._tick = (time.perf_counter(), c["frame"])
         try:
-            with _Stop() as stop:
+            with StopRequest() as stop:
                 while True:
                     self._maybe_evaluate(bar)
                     if c["frame"] >= cfg.frames:
@@ -179,7 +157,7 @@ def _progress(cfg: Config, initial: int):
     from tqdm import tqdm
 
     return tqdm(total=cfg.frames, initial=initial, unit="frame", unit_scale=True, dynamic_ncols=True,
-                disable=not cfg.progress, desc=cfg.run_name or "train", smoothing=0.05)
+                disable=not cfg.progress, desc=cfg.run_name or "train", smoothing=0.05, mininterval=1.0)
 
 
 def run(cfg: Config, run_dir: Path, resume: bool = False) -> dict:

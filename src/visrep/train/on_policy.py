@@ -12,7 +12,6 @@ saves the weights and counters (the partial rollout, at most ``rollout_steps`` s
 from __future__ import annotations
 
 import json
-import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ import torch
 from visrep import checkpoint, registry, rundir
 from visrep.data.rollout import RolloutBuffer
 from visrep.encoders.pretrained import build_encoder
+from visrep.train.signals import StopRequest
 from visrep.envs import make_env
 from visrep.log import Logger
 from visrep.train.evaluate import episode_seed, evaluate
@@ -64,29 +64,6 @@ def build(cfg: Any, device: torch.device) -> tuple[Any, Any, Any, RolloutBuffer]
         agent.action_dtype,
     )
     return env, eval_env, agent, buffer
-
-
-class _StopFlag:
-    """SIGINT / SIGTERM set ``stop``; the loop saves and returns at the next step."""
-
-    def __init__(self) -> None:
-        self.stop = False
-        self._previous = {}
-
-    def __enter__(self) -> _StopFlag:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._previous[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread: no handlers, Ctrl-C raises as usual
-                pass
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        self.stop = True
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 def _save_best(run_dir: Path, agent: Any, frame: int, return_mean: float) -> None:
@@ -191,7 +168,7 @@ class _Loop:
             dynamic_ncols=True,
             desc="ppo",
         )
-        with _StopFlag() as flag:
+        with StopRequest() as flag:
             while True:
                 self.evaluate_if_due(bar)
                 if c["frame"] >= cfg.frames or flag.stop:
