@@ -22,10 +22,10 @@ import torch
 from visrep import checkpoint, registry, rundir
 from visrep.data.rollout import RolloutBuffer
 from visrep.encoders.pretrained import build_encoder
-from visrep.train.signals import StopRequest
 from visrep.envs import make_env
 from visrep.log import Logger
 from visrep.train.evaluate import episode_seed, evaluate
+from visrep.train.signals import StopRequest
 from visrep.utils import resolve_device, rng_state, seed_everything, set_rng_state
 
 EVAL_SEED_OFFSET = 10_000  # eval tracks differ from training tracks
