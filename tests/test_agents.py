@@ -142,3 +142,19 @@ def test_drqv2_std_schedule():
     assert scheduled_std(cfg, 0) == 1.0
     assert abs(scheduled_std(cfg, 50) - 0.55) < 1e-9
     assert scheduled_std(cfg, 1000) == pytest.approx(0.1)
+
+
+def test_micro_batches_give_the_same_gradient():
+    torch.manual_seed(1)
+    whole = sac(augment="none", critic_lr=0.0)
+    chunked = copy.deepcopy(whole)
+    chunked.cfg = SACConfig(batch_size=8, hidden_dim=32, augment="none", critic_lr=0.0, micro_batch=3)
+    batch = pixel_batch()
+    torch.manual_seed(2)
+    metrics_whole, h_whole = whole._update_critic(batch)
+    torch.manual_seed(2)
+    metrics_chunked, h_chunked = chunked._update_critic(batch)
+    assert metrics_whole["critic/loss"] == pytest.approx(metrics_chunked["critic/loss"], rel=1e-5)
+    torch.testing.assert_close(h_whole, h_chunked)
+    for a, b in zip(whole.encoder.parameters(), chunked.encoder.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6)

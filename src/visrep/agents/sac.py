@@ -52,6 +52,7 @@ class SACConfig:
     svea_augment: str = "conv"
     aux_weight: float = 1.0  # weight of the objective's loss added to the critic loss
     grad_clip: float = 0.0  # 0: off
+    micro_batch: int = 0  # > 0: critic forward/backward in chunks of this many rows (CPU cache; same math)
 
     def __post_init__(self):
         if self.actor_head not in ("own", "shared"):
@@ -180,23 +181,31 @@ class SAC:
         if cfg.svea:  # Eq. 10: both streams regress on the same unaugmented-next target
             obs = torch.cat([obs[:size].float(), self.svea_aug(obs[:size]).float()])
             weights = [cfg.svea_alpha, cfg.svea_beta]
-        with torch.no_grad() if self.frozen else torch.enable_grad():
-            h, z = self._features(self.encoder, obs)
-        q1, q2 = self._q_net(self.critic, z, batch.action.repeat(len(weights), 1))
+        action, target = batch.action.repeat(len(weights), 1), target_q.repeat(len(weights), 1)
         w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
-        target = target_q.repeat(len(weights), 1)
-        critic_loss = (w * ((q1 - target) ** 2 + (q2 - target) ** 2)).sum() / size
-        loss = critic_loss
-        metrics = {"critic/loss": critic_loss.item(), "critic/q": q1[:size].mean().item(),
-                   "critic/target_q": target_q.mean().item()}
-        if self.objective is not None:
-            aux_loss, aux_metrics = self.objective.loss(self.encoder, batch, z=z[:size])
-            loss = loss + cfg.aux_weight * aux_loss
-            metrics.update(aux_metrics)
-        self._step([self.critic_opt, self.objective_opt], loss)
+        # micro-batches: same gradient, accumulated chunk by chunk, so activations stay in cache
+        chunk = cfg.micro_batch if cfg.micro_batch > 0 and self.objective is None else len(obs)
+        optimizers = [self.critic_opt, self.objective_opt]
+        _zero_grad(optimizers)
+        hs, qs, critic_loss, metrics = [], [], 0.0, {}
+        for rows in (slice(i, i + chunk) for i in range(0, len(obs), chunk)):
+            with torch.no_grad() if self.frozen else torch.enable_grad():
+                h, z = self._features(self.encoder, obs[rows])
+            q1, q2 = self._q_net(self.critic, z, action[rows])
+            loss = (w[rows] * ((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2)).sum() / size
+            critic_loss += loss.item()
+            if self.objective is not None:  # whole batch: contrastive objectives need all negatives
+                aux_loss, metrics = self.objective.loss(self.encoder, batch, z=z[:size])
+                loss = loss + cfg.aux_weight * aux_loss
+            _backward(loss)
+            hs.append(h.detach())
+            qs.append(q1.detach())
+        self._clip_and_step(optimizers)
         if self.objective is not None:
             self.objective.after_update(self.encoder)
-        return metrics, h[:size]
+        metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
+                        "critic/target_q": target_q.mean().item()})
+        return metrics, torch.cat(hs)[:size]
 
     def _q_net(self, critic: nn.Module, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         with autocast(self.device, self.precision):
@@ -217,20 +226,18 @@ class SAC:
                 "alpha/value": self.alpha.item(), "alpha/loss": alpha_loss.item()}
 
     def _step(self, optimizers: list, loss: Tensor) -> None:
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"non-finite loss {loss.item()}: lower the learning rates or try precision=fp32")
-        for opt in optimizers:
-            if opt is not None:
-                opt.zero_grad(set_to_none=True)
-        loss.backward()
+        _zero_grad(optimizers)
+        _backward(loss)
+        self._clip_and_step(optimizers)
+
+    def _clip_and_step(self, optimizers: list) -> None:
+        optimizers = [opt for opt in optimizers if opt is not None]
         if self.cfg.grad_clip > 0:
             for opt in optimizers:
-                if opt is not None:
-                    params = [p for g in opt.param_groups for p in g["params"]]
-                    torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
+                params = [p for g in opt.param_groups for p in g["params"]]
+                torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
         for opt in optimizers:
-            if opt is not None:
-                opt.step()
+            opt.step()
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> dict[str, nn.Module]:
@@ -268,6 +275,18 @@ class SAC:
 def make_sac(cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,
              objective: nn.Module | None = None, precision: str = "fp32", channels_last: bool = False) -> SAC:
     return SAC(cfg, encoder, obs_shape, action_space, device, objective, precision, channels_last)
+
+
+def _zero_grad(optimizers: list) -> None:
+    for opt in optimizers:
+        if opt is not None:
+            opt.zero_grad(set_to_none=True)
+
+
+def _backward(loss: Tensor) -> None:
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"non-finite loss {loss.item()}: lower the learning rates or try precision=fp32")
+    loss.backward()
 
 
 def _repeat(x: Tensor, times: int) -> Tensor:

@@ -37,7 +37,7 @@ def render_fps(task: str = "cartpole_swingup", steps: int = 60) -> dict:
     return out
 
 
-def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4):
+def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4, micro_batch: int = 0):
     import gymnasium as gym
 
     from visrep.agents.sac import SAC, SACConfig
@@ -47,7 +47,8 @@ def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4)
     obs_shape = (9, 84, 84)
     encoder = make_conv(ConvConfig(depth=depth), obs_shape)
     space = gym.spaces.Box(-1, 1, (6,), np.float32)
-    cfg = SACConfig(batch_size=batch_size, augment="shift", actor_update_every=1, critic_target_update_every=1)
+    cfg = SACConfig(batch_size=batch_size, augment="shift", actor_update_every=1, critic_target_update_every=1,
+                    micro_batch=micro_batch)
     return SAC(cfg, encoder, obs_shape, space, torch.device("cpu"), precision=precision,
                channels_last=channels_last)
 
@@ -61,8 +62,8 @@ def _batch(batch_size: int):
                  discount=torch.full((batch_size, 1), 0.99), next_obs=obs.roll(1, 0))
 
 
-def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int) -> float:
-    agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
+def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int, micro_batch: int = 0) -> float:
+    agent, batch = _agent(precision, channels_last, batch_size, micro_batch=micro_batch), _batch(batch_size)
     agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
     start = time.perf_counter()
     for step in range(repeats):
@@ -96,8 +97,13 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
     if render:
         result.update(render_fps())
     result["updates_per_s_fp32"] = update_speed("fp32", False, batch_size, repeats)
-    result["updates_per_s_fast"] = update_speed("bf16", True, batch_size, repeats)
-    result["fast_setting"] = "precision=bf16 channels_last=true"
+    fast = {"precision=bf16 channels_last=true": update_speed("bf16", True, batch_size, repeats)}
+    if batch_size > 128:  # micro-batches of 128 keep the conv activations in the 32 MB L3
+        fast["precision=bf16 channels_last=true agent.micro_batch=128"] = update_speed(
+            "bf16", True, batch_size, repeats, micro_batch=128)
+    result["updates_per_s_fast_variants"] = fast
+    result["fast_setting"] = max(fast, key=fast.get)
+    result["updates_per_s_fast"] = fast[result["fast_setting"]]
     result["speedup_fast_vs_fp32"] = result["updates_per_s_fast"] / result["updates_per_s_fp32"]
     flops = update_flops(batch_size)
     result["update_gflop"] = flops / 1e9
