@@ -12,3 +12,12 @@ def _seed_and_threads():
     torch.manual_seed(0)
     yield
     torch.set_num_threads(2)  # a run with torch_threads=N changes the process-wide setting
+
+
+@pytest.fixture
+def one_thread():
+    """Small-network tests run on one torch thread (no sync overhead, no oversubscription)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -20,13 +20,7 @@ from joint_helpers import (
 from visrep.objectives.curl import CURLConfig, make_curl
 from visrep.objectives.joint_functional import curl_logits, infonce
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_infonce_by_hand():

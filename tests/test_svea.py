@@ -11,12 +11,7 @@ from joint_helpers import tiny_agent, tiny_batch, update_checking_actor
 MARK = 77.0  # a marked observation is constant MARK everywhere: real uint8 batches never are
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def marker(x: torch.Tensor) -> torch.Tensor:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-import torch
 
 from joint_helpers import OBS_SHAPE, clone_params, same_params, tiny_agent
 from visrep import checkpoint
@@ -16,12 +15,7 @@ from visrep.transfer import TransferError, init_from
 STATE_SHAPE = (10,)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def save_run(tmp_path, agent, frame=3000):
