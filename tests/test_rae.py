@@ -132,3 +132,22 @@ def test_gradient_isolation_in_a_sac_update():
 def test_rae_refuses_state_observations():
     with pytest.raises(ValueError, match="pixel observations"):
         make_rae(RAEConfig(), tiny_encoder(), (10,), (2,))
+
+
+def test_bf16_update_runs_the_decoder_in_bf16_and_keeps_the_loss_fp32():
+    from visrep.agents.sac import SACConfig, make_sac
+    from joint_helpers import ACTION_SPACE
+
+    torch.manual_seed(0)
+    encoder = tiny_encoder()
+    objective = make_rae(RAEConfig(), encoder, OBS_SHAPE, (2,))
+    agent = make_sac(SACConfig(batch_size=8, hidden_dim=16), encoder, OBS_SHAPE, ACTION_SPACE,
+                     torch.device("cpu"), objective=objective, precision="bf16", channels_last=True)
+    seen = []
+    agent.objective.decoder.deconvs[-1].register_forward_hook(lambda m, i, out: seen.append(out.dtype))
+    before = clone_params(agent.objective.decoder)
+    metrics = agent.update(tiny_batch(), 0)
+    assert seen == [torch.bfloat16]  # the agent's autocast reaches the objective (it was fp32 before)
+    assert agent.objective.decoder.deconvs[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert all(torch.isfinite(torch.tensor(v)) for v in metrics.values())
+    assert not same_params(agent.objective.decoder, before)

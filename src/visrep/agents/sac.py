@@ -105,8 +105,9 @@ class SAC:
         self.target_entropy = -float(self.action_dim) if cfg.target_entropy is None else cfg.target_entropy
         self.objective = objective.to(self.device) if objective is not None else None
         if self.channels_last:
-            for module in (self.encoder, self.encoder_target):
-                module.to(memory_format=torch.channels_last)
+            for module in (self.encoder, self.encoder_target, self.objective):
+                if module is not None:
+                    module.to(memory_format=torch.channels_last)
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
         self.critic_opt = adam(critic_params, lr=cfg.critic_lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
@@ -195,7 +196,8 @@ class SAC:
             loss = (w[rows] * ((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2)).sum() / size
             critic_loss += loss.item()
             if self.objective is not None:  # whole batch: contrastive objectives need all negatives
-                aux_loss, metrics = self.objective.loss(self.encoder, batch, z=z[:size])
+                with autocast(self.device, self.precision):  # objectives return fp32 losses
+                    aux_loss, metrics = self.objective.loss(self.encoder, batch, z=z[:size])
                 loss = loss + cfg.aux_weight * aux_loss
             _backward(loss)
             hs.append(h.detach())

@@ -146,7 +146,7 @@ class RAE(Objective):
         """z: the critic's encoder(obs) with grad (computed if None); its gradient trains it."""
         if z is None:
             z = encoder(batch.obs)
-        reconstruction = self.decoder(z.float())
+        reconstruction = self.decoder(z).float()  # bf16 under the agent's autocast
         recon, latent = rae_loss_terms(reconstruction, self.target(batch.obs), z.float())
         loss = recon + self.cfg.latent_lambda * latent
         return loss, {

@@ -80,7 +80,8 @@ class CURL(Objective):
             z = encoder(self.aug(batch.obs))
         with torch.no_grad():
             z_positive = self.key_encoder(self.aug(batch.obs)).float()
-        logits = curl_logits(z.float(), z_positive, self.weight)
+        with torch.autocast(z.device.type, enabled=False):  # logits in fp32 even under bf16 autocast
+            logits = curl_logits(z.float(), z_positive, self.weight)
         loss = infonce(logits)
         accuracy = (
             (logits.argmax(dim=1) == torch.arange(len(logits), device=logits.device)).float().mean()
