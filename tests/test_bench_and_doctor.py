@@ -19,3 +19,16 @@ def test_doctor_json(capsys):
     report = json.loads(capsys.readouterr().out)
     assert {"MUJOCO_GL", "torch_threads", "suites"} <= set(report)
     assert any(s.get("suite") == "fake" and s.get("ok") for s in report["suites"])
+
+
+def test_allocator_setting_applies_once_and_can_be_opted_out():
+    import subprocess
+    import sys
+
+    code = ("from visrep.allocator import tune_malloc, malloc_tuned; "
+            "print(malloc_tuned(), tune_malloc(), malloc_tuned())")
+    tuned = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert tuned == ["False", "True", "True"]  # glibc Linux: mallopt accepted
+    env = {**__import__("os").environ, "VISREP_MALLOC": "default"}
+    opted = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert opted.stdout.split() == ["False", "False", "False"]

@@ -135,8 +135,8 @@ def test_rae_refuses_state_observations():
 
 
 def test_bf16_update_runs_the_decoder_in_bf16_and_keeps_the_loss_fp32():
-    from visrep.agents.sac import SACConfig, make_sac
     from joint_helpers import ACTION_SPACE
+    from visrep.agents.sac import SACConfig, make_sac
 
     torch.manual_seed(0)
     encoder = tiny_encoder()

@@ -45,6 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     command_parser = argparse.ArgumentParser(prog=f"visrep {name}", description=COMMANDS[name][1])
     registry.resolve(f"{module}:add_arguments")(command_parser)
     args = command_parser.parse_args(argv[1:])
+    if name != "bench":  # the bench measures the default allocator first, then tunes it itself
+        from visrep.allocator import tune_malloc
+
+        tune_malloc()
     try:
         return int(registry.resolve(f"{module}:main")(args) or 0)
     except USER_ERRORS as err:  # bad input: one line naming cause and fix (VISREP_DEBUG=1: traceback)

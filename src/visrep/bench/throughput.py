@@ -96,11 +96,14 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
     result.update(replay_memory())
     if render:
         result.update(render_fps())
+    from visrep.allocator import malloc_tuned, tune_malloc
+
+    if not malloc_tuned():  # the default allocator first (same process, same batch), then the tuned one
+        result["updates_per_s_fp32_default_malloc"] = update_speed("fp32", False, batch_size, repeats)
+        result["updates_per_s_bf16_default_malloc"] = update_speed("bf16", True, batch_size, repeats)
+    result["malloc_tuned"] = tune_malloc()
     result["updates_per_s_fp32"] = update_speed("fp32", False, batch_size, repeats)
     fast = {"precision=bf16 channels_last=true": update_speed("bf16", True, batch_size, repeats)}
-    if batch_size > 128:  # micro-batches of 128 keep the conv activations in the 32 MB L3
-        fast["precision=bf16 channels_last=true agent.micro_batch=128"] = update_speed(
-            "bf16", True, batch_size, repeats, micro_batch=128)
     result["updates_per_s_fast_variants"] = fast
     result["fast_setting"] = max(fast, key=fast.get)
     result["updates_per_s_fast"] = fast[result["fast_setting"]]
