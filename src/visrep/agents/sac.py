@@ -123,6 +123,16 @@ class SAC:
     def _prep(self, obs: Tensor) -> Tensor:
         return obs.contiguous(memory_format=torch.channels_last) if self.channels_last else obs
 
+    def _shared_input(self, obs: Tensor) -> Tensor:
+        """Memory format and bf16 cast done once for an input that several encoder passes read.
+
+        Pixels stay at pixel scale (integers <= 255 are exact in bf16); the encoders normalise.
+        """
+        obs = self._prep(obs)
+        if self.precision == "bf16" and not obs.is_floating_point() and obs.ndim == 4:
+            obs = obs.to(torch.bfloat16)
+        return obs
+
     def _trunk(self, encoder: nn.Module, obs: Tensor) -> Tensor:
         with autocast(self.device, self.precision):
             return encoder.encode_trunk(self._prep(obs))
@@ -166,7 +176,7 @@ class SAC:
     def _target_q(self, batch: Batch) -> Tensor:
         """r + discount * (min target Q - alpha log pi), averaged over K augmented next observations."""
         k, size = self.cfg.k_target, len(batch)
-        next_obs = self.aug(_repeat(batch.next_obs, k))
+        next_obs = self._shared_input(self.aug(_repeat(batch.next_obs, k)))  # two encoders read it
         with autocast(self.device, self.precision):
             next_action, next_log_prob, _ = self.actor.sample(self._actor_input(self._trunk(self.encoder, next_obs)))
         _, next_z = self._features(self.encoder_target, next_obs)

@@ -83,6 +83,9 @@ class Encoder(nn.Module):
     def encode_trunk(self, obs: Tensor) -> Tensor:
         """obs (B, *obs_shape), uint8 or float pixel scale -> h (B, trunk_dim)."""
         if self.pixels:
+            forward_pixels = getattr(self.trunk, "forward_pixels", None)  # a trunk may fold the /255 in
+            if forward_pixels is not None:
+                return forward_pixels(obs).flatten(1)
             x = normalise_pixels(obs)
         else:
             assert obs.is_floating_point(), f"state encoders take float input, got {obs.dtype}"

@@ -12,7 +12,8 @@ from typing import Literal
 
 from torch import Tensor, nn
 
-from visrep.encoders.base import Encoder, delta_orthogonal_init_, load_trunk_weights
+from visrep.encoders.base import Encoder, delta_orthogonal_init_, load_trunk_weights, normalise_pixels
+from visrep.encoders.fused import conv_relu, wants_fused
 
 
 @dataclass(frozen=True)
@@ -52,9 +53,25 @@ class ConvTrunk(nn.Module):
                                     stride=first_stride if i == 0 else stride))
             layers.append(act())
         self.convs = nn.Sequential(*layers)
+        self.fuse_relu = activation == "relu"  # bf16 channels_last on CPU: one oneDNN kernel per layer
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.convs(x)
+        """x: float in [0, 1]."""
+        if not (self.fuse_relu and wants_fused(x)):
+            return self.convs(x)
+        for i in range(0, len(self.convs), 2):
+            x = conv_relu(self.convs[i], x)
+        return x
+
+    def forward_pixels(self, obs: Tensor) -> Tensor:
+        """obs: uint8 or float pixel scale [0, 255]. On the fused path the 1/255 is folded into the first
+        conv's weight (one bf16 cast of the pixels, no scaling pass; integers <= 256 are exact in bf16)."""
+        if not (self.fuse_relu and wants_fused(obs)):
+            return self.forward(normalise_pixels(obs))
+        x = conv_relu(self.convs[0], obs, scale=1.0 / 255.0)
+        for i in range(2, len(self.convs), 2):
+            x = conv_relu(self.convs[i], x)
+        return x
 
 
 class ConvEncoder(Encoder):

@@ -1,0 +1,58 @@
+"""Conv2d + ReLU as one oneDNN kernel for bf16 channels_last on CPU (forward), exact backward.
+
+Eager PyTorch writes the conv's output, then reads it back and writes it again for the ReLU: on a
+2-core CPU the ReLU of a (256, 32, 41, 41) bf16 map costs about as much as a third of the conv.
+oneDNN's post-op applies the ReLU while the conv's output tile is still in registers. The backward
+is the usual one, ``threshold_backward`` on the saved output then ``convolution_backward``, so the
+gradients equal eager's up to bf16 rounding. Used by ``ConvTrunk`` only where the kernel exists.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def fused_available() -> bool:
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
+
+
+def wants_fused(x: Tensor) -> bool:
+    """bf16 autocast on CPU with a 4-d channels_last input: the setting the fused kernel is for."""
+    return (x.device.type == "cpu" and torch.is_autocast_enabled("cpu")
+            and torch.get_autocast_dtype("cpu") == torch.bfloat16
+            and x.ndim == 4 and x.is_contiguous(memory_format=torch.channels_last) and fused_available())
+
+
+class _ConvReLU(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, stride: list, padding: list) -> Tensor:
+        out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, padding, stride, [1, 1], 1, "relu", [], "")
+        ctx.save_for_backward(x, weight, out)
+        ctx.conv = (stride, padding, bias is not None)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        x, weight, out = ctx.saved_tensors
+        stride, padding, has_bias = ctx.conv
+        # the last layer's gradient arrives NCHW (from the flatten): a mixed-format threshold runs ~15x
+        # slower than one copy to channels_last followed by a same-format one
+        grad = torch.ops.aten.threshold_backward(grad.contiguous(memory_format=torch.channels_last), out, 0)
+        mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1], has_bias and ctx.needs_input_grad[2]]
+        grad_x, grad_w, grad_b = torch.ops.aten.convolution_backward(
+            grad, x, weight, [weight.shape[0]] if has_bias else None, stride, padding, [1, 1], False, [0, 0], 1, mask)
+        return grad_x, grad_w, grad_b, None, None
+
+
+def conv_relu(conv: nn.Conv2d, x: Tensor, scale: float = 1.0) -> Tensor:
+    """relu(conv(scale * x)) in bf16 through the fused kernel, computed as relu(conv(x; scale * W)).
+
+    The casts (and the scaling) stay outside the Function, so autograd maps the bf16 weight gradients
+    back to the fp32 parameters, as autocast does for ``nn.Conv2d``.
+    """
+    dtype = torch.bfloat16
+    with torch.autocast("cpu", enabled=False):
+        weight = conv.weight * scale if scale != 1.0 else conv.weight
+        bias = None if conv.bias is None else conv.bias.to(dtype)
+        return _ConvReLU.apply(x.to(dtype), weight.to(dtype), bias, list(conv.stride), list(conv.padding))
