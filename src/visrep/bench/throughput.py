@@ -81,13 +81,18 @@ def update_flops(batch_size: int) -> float:
     return float(counter.get_total_flops())
 
 
-def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5) -> float:
+def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, rounds: int = 3) -> float:
+    """GFLOP/s of an n x n matmul: the best of ``rounds`` timings of ``repeats`` products (a peak, so
+    the fraction of it an update reaches is not flattered by one slow timing)."""
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     a @ b
-    start = time.perf_counter()
-    for _ in range(repeats):
-        a @ b
-    return 2 * n**3 * repeats / (time.perf_counter() - start) / 1e9
+    best = 0.0
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+        best = max(best, 2 * n**3 * repeats / (time.perf_counter() - start) / 1e9)
+    return best
 
 
 def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
