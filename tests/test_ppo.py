@@ -250,3 +250,25 @@ def test_report_counts_trainable_parameters_and_rollout_bytes():
         memory["frames_obs_bytes"] == 5000 * 4 * 96 * 96
         and memory["features_obs_bytes"] == 5000 * 256
     )
+
+
+def test_bf16_channels_last_pixel_update_tracks_fp32():
+    space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
+    frames = np.random.default_rng(2).integers(0, 255, (4, 4, 96, 96), dtype=np.uint8)
+    runs = {}
+    for precision, channels_last in (("fp32", False), ("bf16", True)):
+        torch.manual_seed(0)
+        agent = make_ppo(PPOConfig(epochs=1, batch_size=4), make_conv6(Conv6Config(), (4, 96, 96)), (4, 96, 96),
+                         space, "cpu", precision=precision, channels_last=channels_last)
+        buffer = RolloutBuffer(4, agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype)
+        for t in range(4):
+            buffer.add(frames[t], np.full(3, 0.5, np.float32), -1.0, float(t), False, False, frames[(t + 1) % 4])
+        torch.manual_seed(1)  # same minibatch order
+        before = agent.encoder.trunk.layers[0][0].weight.clone()
+        runs[precision] = agent.update(buffer.tensors(), step=4)
+        assert not torch.equal(before, agent.encoder.trunk.layers[0][0].weight)
+        assert agent.act(frames[0], 0, eval_mode=True).dtype == np.float32
+    assert all(np.isfinite(v) for v in runs["bf16"].values())
+    for key, value in runs["fp32"].items():
+        if "loss" in key:
+            assert abs(runs["bf16"][key] - value) <= 0.05 * abs(value) + 0.05, (key, runs["bf16"][key], value)

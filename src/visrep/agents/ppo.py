@@ -17,6 +17,14 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import Tensor, nn
 
+from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate: this module's math API)
+    BetaActor,
+    CategoricalActor,
+    Critic,
+    beta_entropy,
+    beta_log_prob,
+    clipped_surrogate,
+)
 from visrep.agents.targets import gae
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.types import Batch
@@ -50,85 +58,6 @@ class PPOConfig:
                 raise ValueError(f"agent.{key}={getattr(self, key)} must be >= 1")
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"agent.gae_lambda={self.gae_lambda} must be in [0, 1]")
-
-
-# ---------------------------------------------------------------- pure math
-def beta_log_prob(alpha: Tensor, beta: Tensor, x: Tensor) -> Tensor:
-    """log Beta(x; alpha, beta) summed over the last (action) axis: (B, A) -> (B,)."""
-    log_norm = torch.lgamma(alpha) + torch.lgamma(beta) - torch.lgamma(alpha + beta)
-    return ((alpha - 1) * torch.log(x) + (beta - 1) * torch.log1p(-x) - log_norm).sum(-1)
-
-
-def beta_entropy(alpha: Tensor, beta: Tensor) -> Tensor:
-    """Differential entropy of independent Betas summed over actions: (B, A) -> (B,)."""
-    log_norm = torch.lgamma(alpha) + torch.lgamma(beta) - torch.lgamma(alpha + beta)
-    return (
-        log_norm
-        - (alpha - 1) * torch.digamma(alpha)
-        - (beta - 1) * torch.digamma(beta)
-        + (alpha + beta - 2) * torch.digamma(alpha + beta)
-    ).sum(-1)
-
-
-def clipped_surrogate(
-    log_prob: Tensor, old_log_prob: Tensor, advantage: Tensor, clip: float
-) -> tuple[Tensor, Tensor, Tensor]:
-    """PPO's clipped policy loss, Schulman et al. 2017 Eq. 7, negated for minimisation.
-
-    log_prob, old_log_prob, advantage: (B,). Returns (loss scalar, clip fraction, approx KL).
-    """
-    ratio = torch.exp(log_prob - old_log_prob)
-    unclipped = ratio * advantage
-    clipped = torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * advantage
-    loss = -torch.min(unclipped, clipped).mean()
-    with torch.no_grad():
-        clip_frac = ((ratio - 1.0).abs() > clip).float().mean()
-        approx_kl = ((ratio - 1.0) - (log_prob - old_log_prob)).mean()  # Schulman's k3 estimator
-    return loss, clip_frac, approx_kl
-
-
-# ---------------------------------------------------------------- networks
-def _hidden(in_dim: int, hidden_dim: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(in_dim, hidden_dim), nn.ReLU())
-
-
-class BetaActor(nn.Module):
-    """z (B, D) -> Beta concentrations (B, A) each > 1 (softplus + 1: unimodal, as the public
-    baseline)."""
-
-    def __init__(self, repr_dim: int, action_dim: int, hidden_dim: int):
-        super().__init__()
-        self.body = _hidden(repr_dim, hidden_dim)
-        self.alpha_head = nn.Linear(hidden_dim, action_dim)
-        self.beta_head = nn.Linear(hidden_dim, action_dim)
-
-    def forward(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        h = self.body(z)
-        return F.softplus(self.alpha_head(h)).float() + 1.0, F.softplus(
-            self.beta_head(h)
-        ).float() + 1.0
-
-
-class CategoricalActor(nn.Module):
-    """z (B, D) -> logits (B, n) of a categorical policy."""
-
-    def __init__(self, repr_dim: int, n_actions: int, hidden_dim: int):
-        super().__init__()
-        self.net = nn.Sequential(_hidden(repr_dim, hidden_dim), nn.Linear(hidden_dim, n_actions))
-
-    def forward(self, z: Tensor) -> Tensor:
-        return self.net(z).float()
-
-
-class Critic(nn.Module):
-    """z (B, D) -> V(z) (B,)."""
-
-    def __init__(self, repr_dim: int, hidden_dim: int):
-        super().__init__()
-        self.net = nn.Sequential(_hidden(repr_dim, hidden_dim), nn.Linear(hidden_dim, 1))
-
-    def forward(self, z: Tensor) -> Tensor:
-        return self.net(z).float().squeeze(-1)
 
 
 # ---------------------------------------------------------------- agent
@@ -199,7 +128,7 @@ class PPOAgent:
         if self.frozen:
             return stored.float()
         with autocast(self.device, self.precision):
-            return self.encoder(self._obs_tensor(stored))
+            return self.encoder(self._obs_tensor(stored)).float()
 
     @torch.no_grad()
     def store(self, obs: np.ndarray) -> np.ndarray:
@@ -209,6 +138,10 @@ class PPOAgent:
         with autocast(self.device, self.precision):
             z = self.encoder(self._obs_tensor(obs[None]))
         return z.float()[0].cpu().numpy()
+
+    def _value(self, z: Tensor) -> Tensor:
+        with autocast(self.device, self.precision):
+            return self.critic(z)  # float32 out
 
     def _policy(self, z: Tensor) -> Tensor | tuple[Tensor, Tensor]:
         """Logits (Discrete) or Beta (alpha, beta) (Box) at ``z``, in float32."""
@@ -251,7 +184,7 @@ class PPOAgent:
         return (
             torch.cat(
                 [
-                    self.critic(self.features(stored[i : i + chunk].to(self.device)))
+                    self._value(self.features(stored[i : i + chunk].to(self.device)))
                     for i in range(0, len(stored), chunk)
                 ]
             )
@@ -307,7 +240,7 @@ class PPOAgent:
         policy_loss, clip_frac, approx_kl = clipped_surrogate(
             log_prob, rollout["log_prob"][idx].to(self.device), advantage, cfg.clip
         )
-        value = self.critic(z)
+        value = self._value(z)
         value_loss = (F.smooth_l1_loss if cfg.value_loss == "smooth_l1" else F.mse_loss)(
             value, target
         )
@@ -315,9 +248,10 @@ class PPOAgent:
         loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy.mean()
         metrics = {}
         if self.objective is not None and not self.frozen:
-            aux_loss, metrics = self.objective.loss(
-                self.encoder, self._aux_batch(rollout, idx, action), z=z
-            )
+            with autocast(self.device, self.precision):  # objectives return fp32 losses
+                aux_loss, metrics = self.objective.loss(
+                    self.encoder, self._aux_batch(rollout, idx, action), z=z
+                )
             loss = loss + cfg.aux_weight * aux_loss
         self.optimizer.zero_grad(set_to_none=True)
         if self.objective_optimizer is not None:
