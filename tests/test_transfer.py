@@ -136,3 +136,17 @@ def test_seed_folder_and_placeholder(tmp_path):
     assert init_from(tiny_agent(seed=2), template, "critic", seed=3)["frame"] == 2000
     with pytest.raises(TransferError, match="placeholder"):
         init_from(tiny_agent(seed=2), template, "critic")
+
+
+def test_temperature_transfers_only_when_named(tmp_path):
+    source = tiny_agent(seed=1)
+    with __import__("torch").no_grad():
+        source.log_alpha.fill_(-4.5)  # a trained agent's small temperature
+    run_dir = save_run(tmp_path, source)
+    fresh = tiny_agent(seed=2)
+    init_from(fresh, str(run_dir), "actor")
+    assert fresh.log_alpha.item() != -4.5  # not named: init_temperature
+    init_from(fresh, str(run_dir), "actor,log_alpha")
+    assert fresh.log_alpha.item() == -4.5 and fresh.log_alpha.requires_grad
+    with pytest.raises(TransferError, match="valid parts: encoder, actor, critic, log_alpha"):
+        init_from(fresh, str(run_dir), "alpha")

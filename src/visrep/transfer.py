@@ -2,8 +2,10 @@
 
 ``visrep train PRESET init_from=RUN_DIR init_parts=encoder,actor,critic`` loads exactly the named
 ``agent.parts()`` (and the target networks that track them), leaves everything else as freshly
-initialised (other parts, temperature, optimizer states), and records where it came from in
-``init_from.json``. Shapes are checked for every tensor before anything is loaded.
+initialised (other parts, optimizer states), and records where it came from in ``init_from.json``.
+Besides modules, an agent may name single tensors in ``transferable_tensors()`` (SAC: ``log_alpha``,
+the learned temperature; without it a fine-tuned actor starts at ``init_temperature``). Shapes are
+checked for every tensor before anything is loaded.
 """
 
 from __future__ import annotations
@@ -119,7 +121,8 @@ def init_from(
     (``record_dir/init_from.json``) {source, checkpoint, parts, targets, frame}.
     """
     agent_parts = agent.parts()
-    names = parse_parts(parts, list(agent_parts))
+    tensors = agent.transferable_tensors() if hasattr(agent, "transferable_tensors") else {}
+    names = parse_parts(parts, list(agent_parts) + list(tensors))
     source = expand_seed(str(source), seed, record_dir)
     path = resolve_source(source)
     state = checkpoint.load(path)
@@ -130,9 +133,18 @@ def init_from(
                 f"init_from: part '{name}' is not in {path} (it holds: "
                 f"{', '.join(k for k in weights if k in agent_parts) or 'no parts'})"
             )
-        check_shapes(name, agent_parts[name], weights[name], path)
+        if name in tensors:
+            if tuple(weights[name].shape) != tuple(tensors[name].shape):
+                raise TransferError(f"init_from: '{name}' has shape {tuple(weights[name].shape)} in {path} "
+                                    f"but {tuple(tensors[name].shape)} in this run")
+        else:
+            check_shapes(name, agent_parts[name], weights[name], path)
     targets = []
     for name in names:
+        if name in tensors:
+            with torch.no_grad():
+                tensors[name].copy_(weights[name])
+            continue
         agent_parts[name].load_state_dict(weights[name])
         targets += sync_targets(agent, name)
     objective = agent_parts.get("objective")

@@ -258,6 +258,10 @@ class SAC:
             parts["objective"] = self.objective
         return parts
 
+    def transferable_tensors(self) -> dict[str, Tensor]:
+        """Single tensors ``init_parts`` may name besides ``parts()`` (visrep.transfer)."""
+        return {"log_alpha": self.log_alpha}
+
     def state_dict(self) -> dict:
         state = {
             "encoder": self.encoder.state_dict(), "encoder_target": self.encoder_target.state_dict(),
