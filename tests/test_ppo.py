@@ -191,7 +191,7 @@ def _fake_cfg(tmp_path, *overrides):
         f"runs_dir={tmp_path}",
         "checkpoint_every_frames=0",
     ]
-    data = config._merge({}, config.parse_overrides([*base, *overrides]))
+    data = config.merge({}, config.parse_overrides([*base, *overrides]))
     return config.from_dict(data)
 
 

@@ -155,3 +155,37 @@ def test_pretrain_end_to_end_then_frozen_load(tmp_path):
     ).encoder
     encoder = build_encoder(frozen_cfg, (4, 96, 96))
     assert encoder_frozen(encoder) and not encoder.training
+
+
+def test_pretrain_resume_equals_an_uninterrupted_run(tmp_path):
+    from visrep import checkpoint
+    from visrep.log import read_csv
+    from visrep.train.pretrain import pretrain
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(1)
+    writer = DatasetWriter({"frame_skip": 1, "frame_stack": 2})
+    writer.add_episode(rng.integers(0, 255, (10, 1, 96, 96), dtype=np.uint8),
+                       rng.random((10, 3)).astype(np.float32), np.zeros(10, np.float32))
+    data = writer.dataset().save(tmp_path / "d.npz")
+
+    def cfg(epochs):
+        return config.from_dict({
+            "encoder": {"name": "conv6", "channels": [4, 4, 4, 4, 4, 4], "final_relu": False},
+            "objective": {"name": "vae", "beta_anneal_epochs": 3},
+            "pretrain": {"dataset": str(data), "epochs": epochs, "batch_size": 4, "checkpoint_every_epochs": 1,
+                         "figures": False},
+            "progress": False, "tensorboard": False, "seed": 3})
+
+    straight, parted = tmp_path / "straight", tmp_path / "parted"
+    straight.mkdir(), parted.mkdir()
+    pretrain(cfg(4), straight)
+    pretrain(cfg(2), parted)  # "stopped" after 2 epochs ...
+    assert checkpoint.latest(parted).name.endswith(f"{4:010d}.pt")  # 2 iterations per epoch
+    summary = pretrain(cfg(4), parted, resume=True)  # ... and resumed to 4
+    assert summary["iterations"] == 8
+    a = torch.load(checkpoint.latest(straight), weights_only=True)["encoder"]
+    b = torch.load(checkpoint.latest(parted), weights_only=True)["encoder"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    strip = [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(straight / "train.csv")]
+    assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(parted / "train.csv")]

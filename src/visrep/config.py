@@ -159,10 +159,11 @@ def read_preset(name: str, _seen: tuple[str, ...] = ()) -> dict[str, Any]:
     base = data.pop("base", None)
     if base is None:
         return data
-    return _merge(read_preset(base, (*_seen, str(path))), data)
+    return merge(read_preset(base, (*_seen, str(path))), data)
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base``, section by section (presets' ``base:``, resume overrides)."""
     out = dict(base)
     for key, value in over.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
@@ -170,7 +171,7 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
             if "name" in value and value["name"] != out[key].get("name"):
                 out[key] = dict(value)
             else:
-                out[key] = _merge(out[key], value)
+                out[key] = merge(out[key], value)
         else:
             out[key] = value
     return out
@@ -199,7 +200,7 @@ def parse_overrides(items: typing.Sequence[str]) -> dict[str, Any]:
 
 def load(preset: str = "quick", overrides: typing.Sequence[str] = ()) -> Config:
     """Resolve a preset plus ``key=value`` overrides into a frozen, validated Config."""
-    data = _merge(read_preset(preset), parse_overrides(overrides))
+    data = merge(read_preset(preset), parse_overrides(overrides))
     if not data.get("run_name"):
         data["run_name"] = Path(preset).stem if preset.endswith((".yaml", ".yml")) else preset.replace("/", "-")
     return from_dict(data)

@@ -24,7 +24,7 @@ def main(args: argparse.Namespace) -> int:
         run_dir = Path(args.resume)
         cfg = rundir.load_run_config(run_dir)
         if overrides:  # e.g. extend the budget: frames=200000
-            cfg = config.from_dict(_merge(cfg.to_dict(), config.parse_overrides(overrides)))
+            cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
             config.save(cfg, run_dir / "config.yaml")
     else:
         if "=" in args.preset:  # `visrep train seed=3`: no preset, only overrides
@@ -41,9 +41,3 @@ def main(args: argparse.Namespace) -> int:
 def run(cfg: config.Config, run_dir: Path, resume: bool = False) -> dict:
     return registry.resolve(LOOPS[cfg.paradigm])(cfg, run_dir, resume=resume)
 
-
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out

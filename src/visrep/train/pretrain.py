@@ -6,7 +6,10 @@ Generic over encoders and objectives (docs/methods/decoupled.md): the encoder ge
 ``pretrain.stack`` frames spaced ``pretrain.spacing`` apart and their successors ``pretrain.offset``
 frames later. Writes into a run dir: ``encoder.safetensors`` (for ``encoder.checkpoint=``),
 ``train.csv`` (per-epoch means), ``loss.png``, ``reconstructions.png`` (objectives that
-reconstruct), ``pretrain.json`` (summary); ``runs/<run_name>/latest`` points at the newest run."""
+reconstruct), ``pretrain.json`` (summary); ``runs/<run_name>/latest`` points at the newest run.
+Checkpoints (encoder, objective, optimizers, RNGs, iteration) every ``pretrain.checkpoint_every_epochs``
+epochs, at the end and on SIGINT / SIGTERM; ``visrep pretrain --resume RUN_DIR [pretrain.epochs=N]``
+continues (or extends) a run, identically to an uninterrupted one from an epoch-boundary checkpoint."""
 
 from __future__ import annotations
 
@@ -28,8 +31,11 @@ class PretrainConfig:
     spacing: int = 0
     offset: int = 0  # frames from obs to next_obs; 0: the dataset's frame_skip (one agent step)
     figures: bool = True
+    checkpoint_every_epochs: int = 10  # 0: only at the end (and on SIGINT / SIGTERM)
 
     def __post_init__(self) -> None:
+        if self.checkpoint_every_epochs < 0:
+            raise ValueError("pretrain.checkpoint_every_epochs must be >= 0 (0: only at the end)")
         if self.epochs <= 0 or self.batch_size < 2:
             raise ValueError(
                 "pretrain.epochs must be > 0 and pretrain.batch_size >= 2 (contrastive negatives)"
@@ -57,18 +63,27 @@ def resolve_geometry(p: PretrainConfig, dataset: Any) -> tuple[int, int, int]:
     return stack, p.spacing or dataset.frame_skip, p.offset or dataset.frame_skip
 
 
-def pretrain(cfg: Any, run_dir: Path) -> dict[str, Any]:
+def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg.encoder`` with ``cfg.objective`` on ``cfg.pretrain.dataset``; returns a
-    summary."""
+    summary (``stopped: True`` when a signal ended it early: resume with ``--resume``)."""
     import numpy as np
     import torch
     from tqdm import tqdm
 
-    from visrep import registry
+    from visrep import checkpoint, registry
     from visrep.data.datasets import FrameDataset
     from visrep.encoders.pretrained import build_encoder, save_encoder
     from visrep.log import Logger
-    from visrep.utils import autocast, resolve_device, seed_everything
+    from visrep.train.signals import StopRequest
+    from visrep.utils import (
+        autocast,
+        generator_state,
+        resolve_device,
+        rng_state,
+        seed_everything,
+        set_generator_state,
+        set_rng_state,
+    )
 
     p = cfg.pretrain
     seed_everything(cfg.seed)
@@ -96,13 +111,32 @@ def pretrain(cfg: Any, run_dir: Path) -> dict[str, Any]:
     per_epoch = len(anchors) // p.batch_size
     total = max(1, int(round(p.epochs * per_epoch)))
     sums: dict[str, float] = {}
-    start, it = time.time(), 0
-    bar = tqdm(
-        total=total, unit="it", disable=not cfg.progress, dynamic_ncols=True, desc="pretrain"
-    )
-    while it < total:
+    start, it, spent, row = time.time(), 0, 0.0, {}
+
+    def save() -> None:
+        checkpoint.save(run_dir, it, {
+            "encoder": encoder.state_dict(), "objective": objective.state_dict(),
+            "optimizers": [o.state_dict() for o in optimizers], "row": row,
+            "counters": {"iteration": it, "seconds": spent + time.time() - start},
+            "rng": {"numpy": generator_state(rng), "global": rng_state()}})
+
+    if resume:
+        state = checkpoint.load(run_dir)
+        encoder.load_state_dict(state["encoder"])
+        objective.load_state_dict(state["objective"])
+        for opt, opt_state in zip(optimizers, state["optimizers"]):
+            opt.load_state_dict(opt_state)
+        it, spent, row = int(state["counters"]["iteration"]), float(state["counters"]["seconds"]), state["row"]
+        set_generator_state(rng, state["rng"]["numpy"])
+        set_rng_state(state["rng"]["global"])
+        logger.truncate_after(it)
+    every = cfg.pretrain.checkpoint_every_epochs * per_epoch
+    bar = tqdm(total=total, initial=min(it, total), unit="it", disable=not cfg.progress, dynamic_ncols=True,
+               desc="pretrain")
+    stop = StopRequest().__enter__()
+    while it < total and not stop.requested:
         for index in np.array_split(rng.permutation(anchors), per_epoch):
-            if it >= total:
+            if it >= total or stop.requested:
                 break
             if hasattr(objective, "set_epoch"):
                 objective.set_epoch(it / per_epoch)
@@ -124,13 +158,20 @@ def pretrain(cfg: Any, run_dir: Path) -> dict[str, Any]:
                 n = it % per_epoch or per_epoch
                 row = {k: v / n for k, v in sums.items()}
                 logger.log(
-                    "train", it, {"epoch": it / per_epoch, **row, "seconds": time.time() - start}
+                    "train", it, {"epoch": it / per_epoch, **row, "seconds": spent + time.time() - start}
                 )
                 bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
                 sums = {}
+                if every and it % every == 0 and it < total:
+                    save()
+    stop.__exit__(None, None, None)
     bar.close()
+    save()  # the end, or the point a signal stopped at
     logger.close()
-    seconds = time.time() - start
+    if it < total:
+        print(f"stopped at iteration {it}; continue with: visrep pretrain --resume {run_dir}")
+        return {"stopped": True, "iterations": it}
+    seconds = spent + time.time() - start
     final = {k: float(v) for k, v in row.items()}
     summary = {
         "objective": dataclasses.asdict(cfg.objective),
@@ -212,8 +253,9 @@ def reconstruction_figure(run_dir: Path, obs: Any, recon: Any) -> Path:
 
 
 def add_arguments(parser: Any) -> None:
-    parser.add_argument("preset", help="pretrain preset, e.g. carracing/pretrain-vae-frameskip")
+    parser.add_argument("preset", nargs="?", help="pretrain preset, e.g. carracing/pretrain-vae-frameskip")
     parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. pretrain.epochs=2")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue (or, with pretrain.epochs=N, extend) a run")
 
 
 def main(args: Any) -> int:
@@ -221,9 +263,21 @@ def main(args: Any) -> int:
     from visrep.rundir import write_json
     from visrep.train.collect import point_latest
 
-    cfg = config.load(args.preset, args.overrides)
-    run_dir = rundir.create_run_dir(cfg)
-    summary = pretrain(cfg, run_dir)
+    if args.resume:
+        run_dir = Path(args.resume)
+        cfg = rundir.load_run_config(run_dir)
+        overrides = ([args.preset] if args.preset else []) + list(args.overrides)
+        if overrides:  # e.g. more epochs
+            cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
+            config.save(cfg, run_dir / "config.yaml")
+    elif not args.preset:
+        raise config.ConfigError("visrep pretrain needs a PRESET (visrep list) or --resume RUN_DIR")
+    else:
+        cfg = config.load(args.preset, args.overrides)
+        run_dir = rundir.create_run_dir(cfg)
+    summary = pretrain(cfg, run_dir, resume=bool(args.resume))
+    if summary.get("stopped"):
+        return 0
     write_json(run_dir / "pretrain.json", summary)
     point_latest(run_dir)
     final = ", ".join(f"{k}={v:.4g}" for k, v in summary["final"].items())
