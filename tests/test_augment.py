@@ -11,15 +11,7 @@ import torch.nn.functional as F
 from visrep import augment
 from visrep.config import ConfigError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # small tensors: intra-op threads only add sync cost, which explodes (~30x) when the shared
-    # 2-core machine is loaded; restored afterwards so other test files keep conftest's setting
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def images(batch: int = 6, channels: int = 9, size: int = 24, seed: int = 0, low: int = 0):

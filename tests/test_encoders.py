@@ -19,14 +19,7 @@ PIXELS = (9, 84, 84)
 SMALL = (9, 32, 32)  # keeps the heavy trunks fast (ResNet and VGG reach 1x1 at 32x32)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # small tensors: intra-op threads only add sync cost, which explodes (~30x) when the shared
-    # 2-core machine is loaded; restored afterwards so other test files keep conftest's setting
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def pixels(shape: tuple, batch: int = 2, seed: int = 0) -> torch.Tensor:

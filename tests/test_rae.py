@@ -11,13 +11,7 @@ from joint_helpers import OBS_SHAPE, clone_params, same_params, tiny_agent, tiny
 from visrep.objectives.autoencoder import RAEConfig, make_rae, start_size
 from visrep.objectives.joint_functional import latest_frame, rae_loss_terms, rae_target
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # tiny tensors: threads only add overhead on a shared CPU
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_target_preprocessing_by_hand():
