@@ -9,12 +9,25 @@ gradients equal eager's up to bf16 rounding. Used by ``ConvTrunk`` only where th
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from torch import Tensor, nn
 
 
+@functools.lru_cache(maxsize=1)
 def fused_available() -> bool:
-    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")
+    """The private oneDNN op exists in this torch build and gives relu(conv) on a tiny probe; any other
+    build (or a changed signature) falls back to eager conv + ReLU."""
+    if not (torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")):
+        return False
+    try:
+        x = torch.randn(1, 2, 5, 5).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        w = torch.randn(3, 2, 3, 3).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        out = torch.ops.mkldnn._convolution_pointwise(x, w, None, [0, 0], [1, 1], [1, 1], 1, "relu", [], "")
+        return bool(torch.allclose(out.float(), torch.relu(torch.nn.functional.conv2d(x, w)).float(), atol=1e-2))
+    except (RuntimeError, TypeError):
+        return False
 
 
 def wants_fused(x: Tensor) -> bool:
