@@ -112,3 +112,39 @@ def test_list_and_help(capsys):
     out = capsys.readouterr().out
     assert "debug" in out and "sac" in out and "dmc" in out
     assert main([]) == 0
+
+
+def test_nan_loss_stops_with_one_line_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):
+    import torch
+
+    from visrep.agents.sac import SAC
+
+    update, calls = SAC.update, []
+
+    def diverging(self, batch, step):
+        metrics = update(self, batch, step)
+        calls.append(1)
+        if len(calls) >= 400:  # past the checkpoint at frame 500 (250 seed frames, one update per frame)
+            with torch.no_grad():
+                for p in self.critic.parameters():
+                    p.fill_(float("nan"))
+            metrics["critic/loss"] = float("nan")
+        return metrics
+
+    monkeypatch.setattr(SAC, "update", diverging)
+    assert main(["train", "debug", f"runs_dir={tmp_path}", *FAST]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "critic/loss = nan at frame" in err and "last good checkpoint" in err
+    run_dir = only_run(tmp_path)
+    last = checkpoint.latest(run_dir)
+    assert last is not None and int(last.stem.split("_")[1]) <= 650
+    state = checkpoint.load(last)
+    assert all(torch.isfinite(v).all() for v in state["agent"]["critic"].values())
+
+
+def test_check_losses_looks_at_losses_only():
+    from visrep.train.guards import NonFiniteLoss, check_losses
+
+    check_losses({"critic/loss": 1.0, "critic/q": float("nan")}, "frame 1", "run")  # a nan Q is not a loss
+    with pytest.raises(NonFiniteLoss, match="vae/loss = inf at iteration 7"):
+        check_losses({"vae/loss": float("inf")}, "iteration 7", "run")

@@ -21,6 +21,7 @@ from visrep.config import Config
 from visrep.log import Logger
 from visrep.train.builders import build_agent, build_env, frame_shape, random_action
 from visrep.train.evaluate import episode_seed, evaluate
+from visrep.train.guards import check_losses
 from visrep.train.signals import StopRequest
 from visrep.utils import generator_state, resolve_device, rng_state, seed_everything, set_generator_state, set_rng_state
 
@@ -120,7 +121,9 @@ class OffPolicyTrainer:
             bar.update(int(info.get("frames", self.action_repeat)))
             if c["frame"] >= cfg.seed_frames and c["step"] % cfg.update_every_steps == 0:
                 for _ in range(cfg.updates_per_step):
-                    for key, value in self.agent.update(self.replay.sample(self.batch_size), c["step"]).items():
+                    metrics = self.agent.update(self.replay.sample(self.batch_size), c["step"])
+                    check_losses(metrics, f"frame {c['frame']}", self.run_dir)
+                    for key, value in metrics.items():
                         updates[key].append(value)
             if not done:
                 self._maybe_evaluate(bar)

@@ -25,6 +25,7 @@ from visrep.encoders.pretrained import build_encoder
 from visrep.envs import make_env
 from visrep.log import Logger
 from visrep.train.evaluate import episode_seed, evaluate
+from visrep.train.guards import check_losses
 from visrep.train.signals import StopRequest
 from visrep.utils import resolve_device, rng_state, seed_everything, set_rng_state
 
@@ -218,6 +219,7 @@ class _Loop:
     def update(self) -> None:
         c, t0 = self.c, time.time()
         metrics = self.agent.update(self.buffer.tensors(), c["step"])
+        check_losses(metrics, f"frame {c['frame']}", self.run_dir)
         self.buffer.reset()
         c["updates"] += 1
         fps = (c["frame"] - self.start_frame) / max(time.time() - self.start, 1e-9)

@@ -74,6 +74,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     from visrep.data.datasets import FrameDataset
     from visrep.encoders.pretrained import build_encoder, save_encoder
     from visrep.log import Logger
+    from visrep.train.guards import check_losses
     from visrep.train.signals import StopRequest
     from visrep.utils import (
         autocast,
@@ -116,7 +117,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     def save() -> None:
         checkpoint.save(run_dir, it, {
             "encoder": encoder.state_dict(), "objective": objective.state_dict(),
-            "optimizers": [o.state_dict() for o in optimizers], "row": row,
+            "optimizers": [o.state_dict() for o in optimizers], "row": row, "sums": sums,
             "counters": {"iteration": it, "seconds": spent + time.time() - start},
             "rng": {"numpy": generator_state(rng), "global": rng_state()}})
 
@@ -127,44 +128,45 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         for opt, opt_state in zip(optimizers, state["optimizers"]):
             opt.load_state_dict(opt_state)
         it, spent, row = int(state["counters"]["iteration"]), float(state["counters"]["seconds"]), state["row"]
+        sums = dict(state["sums"])  # a mid-epoch stop keeps its partial epoch means
         set_generator_state(rng, state["rng"]["numpy"])
         set_rng_state(state["rng"]["global"])
         logger.truncate_after(it)
     every = cfg.pretrain.checkpoint_every_epochs * per_epoch
     bar = tqdm(total=total, initial=min(it, total), unit="it", disable=not cfg.progress, dynamic_ncols=True,
                desc="pretrain")
-    stop = StopRequest().__enter__()
-    while it < total and not stop.requested:
-        for index in np.array_split(rng.permutation(anchors), per_epoch):
-            if it >= total or stop.requested:
-                break
-            if hasattr(objective, "set_epoch"):
-                objective.set_epoch(it / per_epoch)
-            batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
-            with autocast(device, cfg.precision):
-                z = encoder(batch.obs)
-                loss, metrics = objective.loss(encoder, batch, z=z)
-            for opt in optimizers:
-                opt.zero_grad(set_to_none=True)
-            loss.backward()
-            for opt in optimizers:
-                opt.step()
-            objective.after_update(encoder)
-            it += 1
-            bar.update(1)
-            for key, value in {"pretrain/loss": loss.item(), **metrics}.items():
-                sums[key] = sums.get(key, 0.0) + value
-            if it % per_epoch == 0 or it == total:
-                n = it % per_epoch or per_epoch
-                row = {k: v / n for k, v in sums.items()}
-                logger.log(
-                    "train", it, {"epoch": it / per_epoch, **row, "seconds": spent + time.time() - start}
-                )
-                bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
-                sums = {}
-                if every and it % every == 0 and it < total:
-                    save()
-    stop.__exit__(None, None, None)
+    with StopRequest() as stop:  # a signal ends the epoch loop at the next batch; then save()
+        while it < total and not stop.requested:
+            for index in np.array_split(rng.permutation(anchors), per_epoch):
+                if it >= total or stop.requested:
+                    break
+                if hasattr(objective, "set_epoch"):
+                    objective.set_epoch(it / per_epoch)
+                batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
+                with autocast(device, cfg.precision):
+                    z = encoder(batch.obs)
+                    loss, metrics = objective.loss(encoder, batch, z=z)
+                for opt in optimizers:
+                    opt.zero_grad(set_to_none=True)
+                loss.backward()
+                for opt in optimizers:
+                    opt.step()
+                objective.after_update(encoder)
+                check_losses({"pretrain/loss": loss.item(), **metrics}, f"iteration {it}", run_dir)
+                it += 1
+                bar.update(1)
+                for key, value in {"pretrain/loss": loss.item(), **metrics}.items():
+                    sums[key] = sums.get(key, 0.0) + value
+                if it % per_epoch == 0 or it == total:
+                    n = it % per_epoch or per_epoch
+                    row = {k: v / n for k, v in sums.items()}
+                    logger.log(
+                        "train", it, {"epoch": it / per_epoch, **row, "seconds": spent + time.time() - start}
+                    )
+                    bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
+                    sums = {}
+                    if every and it % every == 0 and it < total:
+                        save()
     bar.close()
     save()  # the end, or the point a signal stopped at
     logger.close()
