@@ -37,7 +37,7 @@ def render_fps(task: str = "cartpole_swingup", steps: int = 60) -> dict:
     return out
 
 
-def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4, micro_batch: int = 0):
+def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4):
     import gymnasium as gym
 
     from visrep.agents.sac import SAC, SACConfig
@@ -47,8 +47,7 @@ def _agent(precision: str, channels_last: bool, batch_size: int, depth: int = 4,
     obs_shape = (9, 84, 84)
     encoder = make_conv(ConvConfig(depth=depth), obs_shape)
     space = gym.spaces.Box(-1, 1, (6,), np.float32)
-    cfg = SACConfig(batch_size=batch_size, augment="shift", actor_update_every=1, critic_target_update_every=1,
-                    micro_batch=micro_batch)
+    cfg = SACConfig(batch_size=batch_size, augment="shift", actor_update_every=1, critic_target_update_every=1)
     return SAC(cfg, encoder, obs_shape, space, torch.device("cpu"), precision=precision,
                channels_last=channels_last)
 
@@ -62,8 +61,8 @@ def _batch(batch_size: int):
                  discount=torch.full((batch_size, 1), 0.99), next_obs=obs.roll(1, 0))
 
 
-def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int, micro_batch: int = 0) -> float:
-    agent, batch = _agent(precision, channels_last, batch_size, micro_batch=micro_batch), _batch(batch_size)
+def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int) -> float:
+    agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
     agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
     start = time.perf_counter()
     for step in range(repeats):

@@ -57,20 +57,18 @@ class ConvTrunk(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """x: float in [0, 1]."""
-        if not (self.fuse_relu and wants_fused(x)):
-            return self.convs(x)
-        for i in range(0, len(self.convs), 2):
-            x = conv_relu(self.convs[i], x)
-        return x
+        return self._fused(x) if self.fuse_relu and wants_fused(x) else self.convs(x)
 
     def forward_pixels(self, obs: Tensor) -> Tensor:
         """obs: uint8 or float pixel scale [0, 255]. On the fused path the 1/255 is folded into the first
         conv's weight (one bf16 cast of the pixels, no scaling pass; integers <= 256 are exact in bf16)."""
-        if not (self.fuse_relu and wants_fused(obs)):
-            return self.forward(normalise_pixels(obs))
-        x = conv_relu(self.convs[0], obs, scale=1.0 / 255.0)
-        for i in range(2, len(self.convs), 2):
-            x = conv_relu(self.convs[i], x)
+        if self.fuse_relu and wants_fused(obs):
+            return self._fused(obs, first_scale=1.0 / 255.0)
+        return self.convs(normalise_pixels(obs))
+
+    def _fused(self, x: Tensor, first_scale: float = 1.0) -> Tensor:
+        for i in range(0, len(self.convs), 2):  # (conv, ReLU) pairs
+            x = conv_relu(self.convs[i], x, scale=first_scale if i == 0 else 1.0)
         return x
 
 

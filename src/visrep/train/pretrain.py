@@ -132,7 +132,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         set_generator_state(rng, state["rng"]["numpy"])
         set_rng_state(state["rng"]["global"])
         logger.truncate_after(it)
-    every = cfg.pretrain.checkpoint_every_epochs * per_epoch
+    every = p.checkpoint_every_epochs * per_epoch
     bar = tqdm(total=total, initial=min(it, total), unit="it", disable=not cfg.progress, dynamic_ncols=True,
                desc="pretrain")
     with StopRequest() as stop:  # a signal ends the epoch loop at the next batch; then save()
@@ -152,10 +152,11 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
                 for opt in optimizers:
                     opt.step()
                 objective.after_update(encoder)
-                check_losses({"pretrain/loss": loss.item(), **metrics}, f"iteration {it}", run_dir)
+                metrics = {"pretrain/loss": loss.item(), **metrics}
+                check_losses(metrics, f"iteration {it}", run_dir)
                 it += 1
                 bar.update(1)
-                for key, value in {"pretrain/loss": loss.item(), **metrics}.items():
+                for key, value in metrics.items():
                     sums[key] = sums.get(key, 0.0) + value
                 if it % per_epoch == 0 or it == total:
                     n = it % per_epoch or per_epoch
