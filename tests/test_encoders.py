@@ -206,3 +206,38 @@ def test_mismatched_weights_are_reported_clearly(tmp_path):
     assert "convs.0.weight: file (16, 9, 3, 3) vs model (32, 9, 3, 3)" in str(err.value)
     with pytest.raises(FileNotFoundError, match="local files only"):
         make_encoder(ConvConfig(weights=str(tmp_path / "missing.pt")), PIXELS)
+
+
+def test_map_linear_reads_a_channels_last_map_in_place_with_flatten_semantics():
+    from visrep.encoders.base import MapLinear
+
+    torch.manual_seed(0)
+    lin = MapLinear(6 * 4 * 3, 5)
+    fmap = torch.randn(2, 6, 4, 3).contiguous(memory_format=torch.channels_last).requires_grad_()
+    y = lin(fmap)
+    y.square().sum().backward()
+    grad_w, grad_map = lin.weight.grad.clone(), fmap.grad.clone()
+    lin.weight.grad, fmap.grad = None, None
+    ref = torch.nn.functional.linear(fmap.flatten(1), lin.weight, lin.bias)  # the NCHW-flatten meaning
+    ref.square().sum().backward()
+    assert torch.allclose(y, ref, atol=1e-6)
+    assert torch.allclose(grad_w, lin.weight.grad, atol=1e-5) and torch.allclose(grad_map, fmap.grad, atol=1e-6)
+    assert grad_map.is_contiguous(memory_format=torch.channels_last)  # no NCHW gradient into the trunk
+    assert torch.allclose(lin(fmap.flatten(1)), ref, atol=1e-6)  # the 2-d path is the plain Linear
+    with torch.autocast("cpu", torch.bfloat16):
+        assert lin(fmap).dtype == torch.bfloat16
+    assert torch.allclose(lin(fmap.contiguous()), ref, atol=1e-6)  # an NCHW map is flattened as usual
+
+
+def test_encoder_maps_and_flat_features_agree():
+    from visrep.encoders.conv import ConvConfig, make_conv
+
+    torch.manual_seed(0)
+    enc = make_conv(ConvConfig(depth=2, channels=8, feature_dim=6), (3, 20, 20)).to(memory_format=torch.channels_last)
+    obs = torch.randint(0, 256, (4, 3, 20, 20), dtype=torch.uint8).contiguous(memory_format=torch.channels_last)
+    fmap, flat = enc.encode_trunk(obs, flat=False), enc.encode_trunk(obs)
+    assert fmap.ndim == 4 and flat.shape == (4, enc.trunk_dim) and torch.equal(fmap.flatten(1), flat)
+    assert torch.allclose(enc.head(fmap), enc.head(flat), atol=1e-6)
+    assert torch.allclose(enc(obs), enc.head(flat), atol=1e-6)
+    no_head = make_conv(ConvConfig(depth=2, channels=8, feature_dim=0), (3, 20, 20))
+    assert no_head.encode_trunk(obs, flat=False).ndim == 2  # an identity head needs flat features

@@ -69,3 +69,18 @@ def test_fused_layer_equals_eager_conv_relu_exactly_and_takes_nchw_gradients():
     rx, rw = torch.autograd.grad(ref, (x, conv.weight), grad)
     assert torch.allclose(gx.float(), rx.float(), atol=1e-2, rtol=1e-2)
     assert torch.allclose(gw, rw, atol=1e-2, rtol=1e-2)
+
+
+@pytest.mark.parametrize("fmt", [torch.channels_last, torch.contiguous_format])
+def test_int16_relu_backward_is_bit_identical_to_threshold_backward(fmt):
+    torch.manual_seed(2)
+    out = torch.relu(torch.randn(3, 4, 5, 5)).bfloat16().contiguous(memory_format=fmt)
+    out[0, 0, 0, 0] = 0.0
+    out[0, 0, 0, 1] = -0.0  # a ReLU may emit -0: not > 0, so its gradient is 0 too
+    grad = torch.randn(3, 4, 5, 5).bfloat16().contiguous(memory_format=fmt)
+    expected = torch.ops.aten.threshold_backward(grad, out, 0)
+    got = fused.relu_backward(grad, out)
+    assert got.dtype == torch.bfloat16 and torch.equal(got.view(torch.int16), expected.view(torch.int16))
+    assert got[0, 0, 0, 1] == 0 and got.stride() == grad.stride()
+    # fp32 (and mixed layouts) take the float kernel
+    assert torch.equal(fused.relu_backward(grad.float(), out.float()), expected.float())

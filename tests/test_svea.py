@@ -32,9 +32,9 @@ def watch(agent):
     def spy(encoder):
         encode_trunk = encoder.encode_trunk
 
-        def encode(obs):
+        def encode(obs, **kwargs):
             seen[phase["now"]] |= bool(is_marked(obs).any())
-            return encode_trunk(obs)
+            return encode_trunk(obs, **kwargs)
 
         encoder.encode_trunk = encode  # SAC encodes through encode_trunk only
 

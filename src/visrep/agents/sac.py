@@ -134,13 +134,14 @@ class SAC:
         return obs
 
     def _trunk(self, encoder: nn.Module, obs: Tensor) -> Tensor:
+        """Trunk features h; a channels_last agent keeps h as the 4-d map its heads read in place."""
         with autocast(self.device, self.precision):
-            return encoder.encode_trunk(self._prep(obs))
+            return encoder.encode_trunk(self._prep(obs), flat=not self.channels_last)
 
     def _features(self, encoder: nn.Module, obs: Tensor) -> tuple[Tensor, Tensor]:
         """(trunk features h, projected features z) in one encoder pass."""
         with autocast(self.device, self.precision):
-            h = encoder.encode_trunk(self._prep(obs))
+            h = encoder.encode_trunk(self._prep(obs), flat=not self.channels_last)
             return h, encoder.head(h).float()
 
     def _actor_input(self, h: Tensor) -> Tensor:

@@ -12,15 +12,41 @@ import torch
 from torch import Tensor, nn
 
 
+class MapLinear(nn.Linear):
+    """``nn.Linear`` on a flattened (C, H, W) feature map that also takes the 4-d map itself.
+
+    ``forward(h)`` with h (B, C*H*W) is the plain Linear. With the map (B, C, H, W) it gives the same
+    product as on ``map.flatten(1)``: the map is read in (H, W, C) order and the weight permuted to
+    match, so a channels_last map is used as it lies (a free view) instead of being copied to NCHW, and
+    its gradient comes back channels_last. The weight keeps the NCHW-flatten meaning: state dicts,
+    checkpoints and the 2-d path are unchanged. Under autocast the weight is cast before it is
+    permuted: one copy, as the plain Linear's cast.
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.ndim != 4:
+            return super().forward(x)
+        if not x.is_contiguous(memory_format=torch.channels_last):
+            return super().forward(x.flatten(1))
+        b, c, h, w = x.shape
+        weight = self.weight
+        dtype = torch.get_autocast_dtype(x.device.type) if torch.is_autocast_enabled(x.device.type) else weight.dtype
+        # one kernel: cast and permute (O, C, H, W) -> (O, H, W, C); copy_ carries the gradient back
+        permuted = torch.empty((weight.shape[0], h, w, c), dtype=dtype, device=weight.device)
+        permuted = permuted.copy_(weight.view(-1, c, h, w).permute(0, 2, 3, 1)).view(weight.shape[0], -1)
+        bias = None if self.bias is None else self.bias.to(dtype)
+        return nn.functional.linear(x.permute(0, 2, 3, 1).reshape(b, -1).to(dtype), permuted, bias)
+
+
 def make_head(trunk_dim: int, feature_dim: int, layer_norm: bool, tanh: bool) -> nn.Module:
-    """Linear(trunk_dim, feature_dim) -> LayerNorm (if layer_norm) -> tanh (if tanh).
+    """MapLinear(trunk_dim, feature_dim) -> LayerNorm (if layer_norm) -> tanh (if tanh).
 
     feature_dim == 0 gives ``nn.Identity`` (z is the flattened trunk output). The Linear is
     orthogonally initialised with zero bias (SAC-AE, Yarats et al. 2019, code ``weight_init``).
     """
     if feature_dim == 0:
         return nn.Identity()
-    layers: list[nn.Module] = [nn.Linear(trunk_dim, feature_dim)]
+    layers: list[nn.Module] = [MapLinear(trunk_dim, feature_dim)]
     if layer_norm:
         layers.append(nn.LayerNorm(feature_dim))
     if tanh:
@@ -80,21 +106,31 @@ class Encoder(nn.Module):
         self.trunk.train(was_training)
         return int(h.flatten(1).shape[1])
 
-    def encode_trunk(self, obs: Tensor) -> Tensor:
-        """obs (B, *obs_shape), uint8 or float pixel scale -> h (B, trunk_dim)."""
+    def encode_trunk(self, obs: Tensor, flat: bool = True) -> Tensor:
+        """obs (B, *obs_shape), uint8 or float pixel scale -> h (B, trunk_dim).
+
+        ``flat=False`` may return the trunk's 4-d map instead, when this encoder's heads take it
+        (``MapLinear``): the same features without the NCHW copy of a channels_last map. Such an h is
+        only for ``self.head`` / ``self.new_head()`` heads (and detach, cat, slicing).
+        """
         if self.pixels:
             forward_pixels = getattr(self.trunk, "forward_pixels", None)  # a trunk may fold the /255 in
-            if forward_pixels is not None:
-                return forward_pixels(obs).flatten(1)
-            x = normalise_pixels(obs)
+            h = forward_pixels(obs) if forward_pixels is not None else self.trunk(normalise_pixels(obs))
         else:
             assert obs.is_floating_point(), f"state encoders take float input, got {obs.dtype}"
-            x = obs
-        return self.trunk(x).flatten(1)
+            h = self.trunk(obs)
+        if not flat and h.ndim == 4 and self.heads_take_maps:
+            return h
+        return h.flatten(1)
+
+    @property
+    def heads_take_maps(self) -> bool:
+        """The head starts with a MapLinear, so ``encode_trunk(obs, flat=False)`` maps can feed it."""
+        return isinstance(self.head, nn.Sequential) and isinstance(self.head[0], MapLinear)
 
     def forward(self, obs: Tensor) -> Tensor:
         """obs (B, *obs_shape) -> z (B, repr_dim)."""
-        return self.head(self.encode_trunk(obs))
+        return self.head(self.encode_trunk(obs, flat=False))
 
     def new_head(self) -> nn.Module:
         """A freshly initialised head of this encoder's architecture (e.g. the SAC-AE actor's)."""

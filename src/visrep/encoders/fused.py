@@ -3,8 +3,9 @@
 Eager PyTorch writes the conv's output, then reads it back and writes it again for the ReLU: on a
 2-core CPU the ReLU of a (256, 32, 41, 41) bf16 map costs about as much as a third of the conv.
 oneDNN's post-op applies the ReLU while the conv's output tile is still in registers. The backward
-is the usual one, ``threshold_backward`` on the saved output then ``convolution_backward``, so the
-gradients equal eager's up to bf16 rounding. Used by ``ConvTrunk`` only where the kernel exists.
+is the usual one, ``threshold_backward`` on the saved output (on its int16 bits: ``relu_backward``)
+then ``convolution_backward``, so the gradients equal eager's up to bf16 rounding. Used by
+``ConvTrunk`` only where the kernel exists.
 """
 
 from __future__ import annotations
@@ -37,6 +38,16 @@ def wants_fused(x: Tensor) -> bool:
             and x.ndim == 4 and x.is_contiguous(memory_format=torch.channels_last) and fused_available())
 
 
+def relu_backward(grad: Tensor, out: Tensor) -> Tensor:
+    """``grad * (out > 0)`` for a ReLU output ``out``. For bf16 it runs on the int16 bit patterns:
+    a ReLU output is +0 or positive, and a non-negative bf16 is positive as an int16 exactly when it
+    is > 0, so the result is bit-identical; the integer kernel is 2-4x faster than the bf16 one on a
+    channels_last map here (the float kernel converts every element to fp32 and back)."""
+    if grad.dtype == out.dtype == torch.bfloat16 and grad.stride() == out.stride():
+        return torch.ops.aten.threshold_backward(grad.view(torch.int16), out.view(torch.int16), 0).view(torch.bfloat16)
+    return torch.ops.aten.threshold_backward(grad, out, 0)
+
+
 class _ConvReLU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, stride: list, padding: list) -> Tensor:
@@ -49,9 +60,10 @@ class _ConvReLU(torch.autograd.Function):
     def backward(ctx, grad: Tensor):
         x, weight, out = ctx.saved_tensors
         stride, padding, has_bias = ctx.conv
-        # the last layer's gradient arrives NCHW (from the flatten): a mixed-format threshold runs ~15x
-        # slower than one copy to channels_last followed by a same-format one
-        grad = torch.ops.aten.threshold_backward(grad.contiguous(memory_format=torch.channels_last), out, 0)
+        # a flat (NCHW-order) h sends the last layer an NCHW gradient; a mixed-format threshold runs ~15x
+        # slower than one copy to channels_last followed by a same-format one. A MapLinear head reading the
+        # map in place sends it channels_last already, and the copy is a no-op.
+        grad = relu_backward(grad.contiguous(memory_format=torch.channels_last), out)
         mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1], has_bias and ctx.needs_input_grad[2]]
         grad_x, grad_w, grad_b = torch.ops.aten.convolution_backward(
             grad, x, weight, [weight.shape[0]] if has_bias else None, stride, padding, [1, 1], False, [0, 0], 1, mask)
