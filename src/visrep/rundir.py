@@ -11,6 +11,7 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -73,10 +74,16 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def load_run_config(run_dir: Path) -> config.Config:
+def load_run_config(run_dir: Path, overrides: Sequence[str] = ()) -> config.Config:
+    """The run's saved config; ``key=value`` overrides (e.g. a longer budget on resume) are applied
+    and saved back to ``config.yaml``."""
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise config.ConfigError(f"{run_dir} is not a visrep run dir (no config.yaml)")
     import yaml
 
-    return config.from_dict(yaml.safe_load(path.read_text()))
+    cfg = config.from_dict(yaml.safe_load(path.read_text()))
+    if overrides:
+        cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
+        config.save(cfg, path)
+    return cfg

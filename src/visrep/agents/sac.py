@@ -140,8 +140,8 @@ class SAC:
 
     def _features(self, encoder: nn.Module, obs: Tensor) -> tuple[Tensor, Tensor]:
         """(trunk features h, projected features z) in one encoder pass."""
+        h = self._trunk(encoder, obs)
         with autocast(self.device, self.precision):
-            h = encoder.encode_trunk(self._prep(obs), flat=not self.channels_last)
             return h, encoder.head(h).float()
 
     def _actor_input(self, h: Tensor) -> Tensor:

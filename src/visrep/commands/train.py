@@ -22,10 +22,7 @@ def main(args: argparse.Namespace) -> int:
     if args.resume:
         overrides = ([args.preset] if args.preset != "quick" else []) + list(args.overrides)
         run_dir = Path(args.resume)
-        cfg = rundir.load_run_config(run_dir)
-        if overrides:  # e.g. extend the budget: frames=200000
-            cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
-            config.save(cfg, run_dir / "config.yaml")
+        cfg = rundir.load_run_config(run_dir, overrides)  # e.g. extend the budget: frames=200000
     else:
         if "=" in args.preset:  # `visrep train seed=3`: no preset, only overrides
             args.overrides, args.preset = [args.preset, *args.overrides], "quick"

@@ -12,6 +12,11 @@ import torch
 from torch import Tensor, nn
 
 
+def compute_dtype(device_type: str, default: torch.dtype) -> torch.dtype:
+    """The autocast dtype when autocast is on for ``device_type``, else ``default``."""
+    return torch.get_autocast_dtype(device_type) if torch.is_autocast_enabled(device_type) else default
+
+
 class MapLinear(nn.Linear):
     """``nn.Linear`` on a flattened (C, H, W) feature map that also takes the 4-d map itself.
 
@@ -30,7 +35,7 @@ class MapLinear(nn.Linear):
             return super().forward(x.flatten(1))
         b, c, h, w = x.shape
         weight = self.weight
-        dtype = torch.get_autocast_dtype(x.device.type) if torch.is_autocast_enabled(x.device.type) else weight.dtype
+        dtype = compute_dtype(x.device.type, weight.dtype)
         # one kernel: cast and permute (O, C, H, W) -> (O, H, W, C); copy_ carries the gradient back
         permuted = torch.empty((weight.shape[0], h, w, c), dtype=dtype, device=weight.device)
         permuted = permuted.copy_(weight.view(-1, c, h, w).permute(0, 2, 3, 1)).view(weight.shape[0], -1)
@@ -64,10 +69,7 @@ def normalise_pixels(obs: Tensor) -> Tensor:
     The one place visrep divides by 255 (ARCHITECTURE.md, Encoder contract).
     """
     assert obs.ndim == 4, f"pixel encoders take (B, C, H, W) observations, got {tuple(obs.shape)}"
-    dtype = torch.float32
-    if torch.is_autocast_enabled(obs.device.type):  # the conv casts to this anyway: skip an fp32 copy
-        dtype = torch.get_autocast_dtype(obs.device.type)
-    x = obs.to(dtype)
+    x = obs.to(compute_dtype(obs.device.type, torch.float32))  # the conv casts to it anyway: no fp32 copy
     # one pass: scale in place when the conversion made a fresh tensor (not the caller's float input)
     return x.mul_(1.0 / 255.0) if x is not obs else x / 255.0
 

@@ -268,11 +268,8 @@ def main(args: Any) -> int:
 
     if args.resume:
         run_dir = Path(args.resume)
-        cfg = rundir.load_run_config(run_dir)
         overrides = ([args.preset] if args.preset else []) + list(args.overrides)
-        if overrides:  # e.g. more epochs
-            cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
-            config.save(cfg, run_dir / "config.yaml")
+        cfg = rundir.load_run_config(run_dir, overrides)  # e.g. more epochs
     elif not args.preset:
         raise config.ConfigError("visrep pretrain needs a PRESET (visrep list) or --resume RUN_DIR")
     else:
