@@ -47,11 +47,12 @@ def tiny_batch(size: int = 8, obs_shape: tuple = OBS_SHAPE, seed: int = 0) -> Ba
 
 
 def clone_params(module: torch.nn.Module) -> dict[str, torch.Tensor]:
-    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+    """Parameters and buffers as stored (a MapLinear's state_dict holds its weight re-ordered)."""
+    return {k: v.detach().clone() for k, v in [*module.named_parameters(), *module.named_buffers()]}
 
 
 def same_params(module: torch.nn.Module, reference: dict[str, torch.Tensor]) -> bool:
-    state = module.state_dict()
+    state = clone_params(module)
     return all(torch.equal(state[k], v) for k, v in reference.items())
 
 

@@ -54,22 +54,25 @@ def test_sac_actor_loss_leaves_encoder_grads_untouched():
     _, h = agent._update_critic(batch)
     for p in agent.encoder.parameters():
         p.grad = None
+    for p in agent.critic.parameters():
+        p.grad = None
     agent._update_actor_and_alpha(h.detach())
     assert all(p.grad is None or torch.count_nonzero(p.grad) == 0 for p in agent.encoder.parameters())
     assert any(p.grad is not None for p in agent.actor.parameters())
+    assert all(p.grad is None for p in agent.critic.parameters())  # the actor loss computes no critic gradients
 
 
 def test_sac_targets_move_by_tau_only():
     agent = sac(critic_tau=0.1, encoder_tau=0.3)
-    old_critic_t = copy.deepcopy(agent.critic_target.state_dict())
-    old_encoder_t = copy.deepcopy(agent.encoder_target.state_dict())
+    params = lambda module: {name: p.detach().clone() for name, p in module.named_parameters()}  # noqa: E731
+    old_critic_t, old_encoder_t = params(agent.critic_target), params(agent.encoder_target)
     agent.update(pixel_batch(), step=2)  # step % 2 == 0: targets update
     for name, p in agent.critic.named_parameters():
         expected = 0.9 * old_critic_t[name] + 0.1 * p.detach()
-        torch.testing.assert_close(agent.critic_target.state_dict()[name], expected)
+        torch.testing.assert_close(params(agent.critic_target)[name], expected)
     for name, p in agent.encoder.named_parameters():
         expected = 0.7 * old_encoder_t[name] + 0.3 * p.detach()
-        torch.testing.assert_close(agent.encoder_target.state_dict()[name], expected)
+        torch.testing.assert_close(params(agent.encoder_target)[name], expected)
     # odd step: targets do not move
     snapshot = copy.deepcopy(agent.critic_target.state_dict())
     agent.update(pixel_batch(), step=3)

@@ -62,6 +62,14 @@ def test_random_shift_is_an_exact_shift_of_the_replicate_padded_input():
     assert len(set(offsets)) > 1, "every sample got the same shift"
 
 
+def test_random_shift_channels_last_writes_that_layout_with_the_same_values():
+    x = images()
+    flat = augment.random_shift(x, pad=4, generator=seeded(3))
+    cl = augment.random_shift(x, pad=4, generator=seeded(3), channels_last=True)
+    assert cl.is_contiguous(memory_format=torch.channels_last) and cl.dtype == x.dtype
+    assert torch.equal(cl, flat)
+
+
 def test_random_crop_is_a_window_of_the_input():
     x = images()
     out = augment.random_crop(x, size=20, generator=seeded(0))

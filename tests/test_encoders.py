@@ -212,21 +212,46 @@ def test_map_linear_reads_a_channels_last_map_in_place_with_flatten_semantics():
     from visrep.encoders.base import MapLinear
 
     torch.manual_seed(0)
-    lin = MapLinear(6 * 4 * 3, 5)
+    lin = MapLinear(6 * 4 * 3, 5, map_shape=(6, 4, 3))
     fmap = torch.randn(2, 6, 4, 3).contiguous(memory_format=torch.channels_last).requires_grad_()
     y = lin(fmap)
     y.square().sum().backward()
-    grad_w, grad_map = lin.weight.grad.clone(), fmap.grad.clone()
+    grad_map = fmap.grad.clone()
+    grad_w = lin.to_flat_order(lin.weight.grad)
     lin.weight.grad, fmap.grad = None, None
-    ref = torch.nn.functional.linear(fmap.flatten(1), lin.weight, lin.bias)  # the NCHW-flatten meaning
+    flat_w = lin.flat_weight().detach().requires_grad_()
+    ref = torch.nn.functional.linear(fmap.flatten(1), flat_w, lin.bias)  # the NCHW-flatten meaning
     ref.square().sum().backward()
     assert torch.allclose(y, ref, atol=1e-6)
-    assert torch.allclose(grad_w, lin.weight.grad, atol=1e-5) and torch.allclose(grad_map, fmap.grad, atol=1e-6)
+    assert torch.allclose(grad_w, flat_w.grad, atol=1e-5) and torch.allclose(grad_map, fmap.grad, atol=1e-6)
     assert grad_map.is_contiguous(memory_format=torch.channels_last)  # no NCHW gradient into the trunk
-    assert torch.allclose(lin(fmap.flatten(1)), ref, atol=1e-6)  # the 2-d path is the plain Linear
-    with torch.autocast("cpu", torch.bfloat16):
-        assert lin(fmap).dtype == torch.bfloat16
+    assert torch.allclose(lin(fmap.flatten(1)), ref, atol=1e-6)  # the 2-d path: NCHW-flatten input
     assert torch.allclose(lin(fmap.contiguous()), ref, atol=1e-6)  # an NCHW map is flattened as usual
+    with torch.autocast("cpu", torch.bfloat16):
+        assert lin(fmap).dtype == torch.bfloat16 and lin(fmap.flatten(1)).dtype == torch.bfloat16
+    # stored in (H, W, C) order: weight[o, (h, w, c)] == flat_weight[o, (c, h, w)]
+    assert torch.equal(lin.weight.view(5, 4, 3, 6)[1, 2, 0, 3], lin.flat_weight().view(5, 6, 4, 3)[1, 3, 2, 0])
+
+
+def test_map_linear_state_dict_holds_the_flatten_meaning():
+    from visrep.encoders.base import MapLinear
+
+    torch.manual_seed(0)
+    lin = MapLinear(6 * 4 * 3, 5, map_shape=(6, 4, 3))
+    plain = torch.nn.Linear(6 * 4 * 3, 5)
+    plain.load_state_dict(lin.state_dict())  # a file written by a MapLinear reads as a plain Linear
+    x = torch.randn(3, 6, 4, 3)
+    assert torch.allclose(plain(x.flatten(1)), lin(x.contiguous(memory_format=torch.channels_last)), atol=1e-6)
+    other = MapLinear(6 * 4 * 3, 5, map_shape=(6, 4, 3))
+    other.load_state_dict(plain.state_dict())  # and a plain Linear's weights load into a MapLinear
+    assert torch.equal(other.weight, lin.weight) and torch.equal(other.state_dict()["weight"], plain.weight)
+    assert not torch.equal(lin.weight, plain.weight)  # (the storage order differs from the meaning)
+    from visrep.encoders.base import make_head
+
+    torch.manual_seed(1)
+    head = make_head(72, 5, True, True, map_shape=(6, 4, 3))
+    torch.manual_seed(1)
+    assert torch.equal(head[0].flat_weight(), make_head(72, 5, True, True)[0].weight)  # same init as a flat head
 
 
 def test_encoder_maps_and_flat_features_agree():

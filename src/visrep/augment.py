@@ -38,17 +38,26 @@ def _rand(shape: tuple[int, ...], x: Tensor, generator: torch.Generator | None,
     return draw(shape, generator=generator, device=device).to(x.device)
 
 
-def _window(x: Tensor, top: Tensor, left: Tensor, out_h: int, out_w: int) -> Tensor:
+def _window(x: Tensor, top: Tensor, left: Tensor, out_h: int, out_w: int,
+            channels_last: bool = False) -> Tensor:
     """Per-sample (out_h, out_w) window of x at (top[b], left[b]); out-of-range rows/cols repeat the
     border (= replicate padding). One gather over the flattened image: exact, dtype kept.
 
-    x: (B, C, H, W); top, left: (B,) int64 (may be negative). Returns (B, C, out_h, out_w).
+    x: (B, C, H, W); top, left: (B,) int64 (may be negative). Returns (B, C, out_h, out_w), in
+    channels_last memory format if asked: the gather then writes that layout directly, which costs
+    about what the NCHW gather does and saves a separate layout copy (~40 % of the pair here).
     """
     b, c, h, w = x.shape
     rows = (top[:, None] + torch.arange(out_h, device=x.device)).clamp_(0, h - 1)
     cols = (left[:, None] + torch.arange(out_w, device=x.device)).clamp_(0, w - 1)
-    index = (rows[:, :, None] * w + cols[:, None, :]).view(b, 1, out_h * out_w)
-    return x.reshape(b, c, h * w).gather(2, index.expand(b, c, -1)).view(b, c, out_h, out_w)
+    index = (rows[:, :, None] * w + cols[:, None, :]).view(b, 1, out_h * out_w).expand(b, c, -1)
+    source = x.reshape(b, c, h * w)
+    if not channels_last:
+        return source.gather(2, index).view(b, c, out_h, out_w)
+    out = torch.empty((b, c, out_h, out_w), dtype=x.dtype, device=x.device, memory_format=torch.channels_last)
+    # the (B, H*W, C) storage seen as (B, C, H*W): the gather's output strides are the layout
+    torch.gather(source, 2, index, out=out.permute(0, 2, 3, 1).view(b, out_h * out_w, c).transpose(1, 2))
+    return out
 
 
 # ---------------------------------------------------------------- geometric
@@ -57,14 +66,16 @@ def none(x: Tensor, generator: torch.Generator | None = None) -> Tensor:
     return x
 
 
-def random_shift(x: Tensor, pad: int = 4, generator: torch.Generator | None = None) -> Tensor:
+def random_shift(x: Tensor, pad: int = 4, generator: torch.Generator | None = None,
+                 channels_last: bool = False) -> Tensor:
     """DrQ random shift (Kostrikov et al. 2020, Sec. 3.1): replicate-pad by ``pad``, crop back to
-    H x W at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact.
+    H x W at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact;
+    ``channels_last`` returns that memory format (same values) for encoders that read it.
     """
     b, _, h, w = x.shape
     top = _randint(-pad, pad, b, x, generator)
     left = _randint(-pad, pad, b, x, generator)
-    return _window(x, top, left, h, w)
+    return _window(x, top, left, h, w, channels_last)
 
 
 def random_crop(x: Tensor, size: int, generator: torch.Generator | None = None) -> Tensor:

@@ -88,13 +88,13 @@ class DrQv2:
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
         self.critic_opt = adam(critic_params, lr=cfg.lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last)
 
     def _trunk(self, obs: Tensor) -> Tensor:
         if self.channels_last:
             obs = obs.contiguous(memory_format=torch.channels_last)
-        with autocast(self.device, self.precision):
-            return self.encoder.encode_trunk(obs)
+        with autocast(self.device, self.precision):  # a channels_last map feeds the MapLinear heads in place
+            return self.encoder.encode_trunk(obs, flat=not self.channels_last)
 
     def _q(self, critic: nn.Module, head: nn.Module, h: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         with autocast(self.device, self.precision):
@@ -148,10 +148,12 @@ class DrQv2:
 
 
 def _step(opt: torch.optim.Optimizer, loss: Tensor) -> None:
+    """One step of ``opt`` on ``loss``; gradients are computed for ``opt``'s parameters only (the
+    actor loss runs through the critic, whose weight gradients it must not pay for)."""
     if not torch.isfinite(loss):
         raise FloatingPointError(f"non-finite loss {loss.item()}: lower agent.lr or try precision=fp32")
     opt.zero_grad(set_to_none=True)
-    loss.backward()
+    loss.backward(inputs=[p for group in opt.param_groups for p in group["params"]])
     opt.step()
 
 

@@ -67,14 +67,15 @@ class SACConfig:
 AGENT_AUGMENTS = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
 
 
-def agent_augment(name: str, pad: int):
+def agent_augment(name: str, pad: int, channels_last: bool = False):
     """An augmentation that keeps the input shape, as the RL agents need.
 
-    shift: DrQ's pad-and-crop by ``pad`` pixels; resized_crop: RAD's crop (a random crop of at least
-    H - 2*pad pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
+    shift: DrQ's pad-and-crop by ``pad`` pixels (written in channels_last layout directly for an
+    agent that encodes that layout); resized_crop: RAD's crop (a random crop of at least H - 2*pad
+    pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
     """
     if name == "shift":
-        return augmentations.get("shift", pad=pad)
+        return augmentations.get("shift", pad=pad, channels_last=channels_last)
     if name == "resized_crop":
         return lambda x: augmentations.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
     return augmentations.get(name)
@@ -113,7 +114,7 @@ class SAC:
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
 
     @property
@@ -239,8 +240,11 @@ class SAC:
                 "alpha/value": self.alpha.item(), "alpha/loss": alpha_loss.item()}
 
     def _step(self, optimizers: list, loss: Tensor) -> None:
+        """Gradients for these optimizers' parameters only: the actor loss runs through the critic,
+        whose weight gradients it must not pay for (nor leave behind)."""
         _zero_grad(optimizers)
-        _backward(loss)
+        params = [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]]
+        _backward(loss, params)
         self._clip_and_step(optimizers)
 
     def _clip_and_step(self, optimizers: list) -> None:
@@ -300,10 +304,10 @@ def _zero_grad(optimizers: list) -> None:
             opt.zero_grad(set_to_none=True)
 
 
-def _backward(loss: Tensor) -> None:
+def _backward(loss: Tensor, inputs: list[Tensor] | None = None) -> None:
     if not torch.isfinite(loss):
         raise FloatingPointError(f"non-finite loss {loss.item()}: lower the learning rates or try precision=fp32")
-    loss.backward()
+    loss.backward(inputs=inputs)
 
 
 def _repeat(x: Tensor, times: int) -> Tensor:

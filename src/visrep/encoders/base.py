@@ -20,38 +20,76 @@ def compute_dtype(device_type: str, default: torch.dtype) -> torch.dtype:
 class MapLinear(nn.Linear):
     """``nn.Linear`` on a flattened (C, H, W) feature map that also takes the 4-d map itself.
 
-    ``forward(h)`` with h (B, C*H*W) is the plain Linear. With the map (B, C, H, W) it gives the same
-    product as on ``map.flatten(1)``: the map is read in (H, W, C) order and the weight permuted to
-    match, so a channels_last map is used as it lies (a free view) instead of being copied to NCHW, and
-    its gradient comes back channels_last. The weight keeps the NCHW-flatten meaning: state dicts,
-    checkpoints and the 2-d path are unchanged. Under autocast the weight is cast before it is
-    permuted: one copy, as the plain Linear's cast.
+    With ``map_shape`` = (C, H, W) the weight is *stored* with its input dimension in (H, W, C)
+    order, the order a channels_last map lies in memory: ``forward(map)`` on a channels_last map
+    is one plain Linear on a free view of it (no copy of the map, none of the weight beyond
+    autocast's cast, and its gradient comes back channels_last). Its meaning is unchanged: the
+    product equals ``Linear(map.flatten(1))`` with the NCHW-flatten weight, which the flat (2-d or
+    NCHW) path builds by one cast-and-permute copy per call, and which is what ``state_dict``
+    writes and ``load_state_dict`` reads (checkpoints and weight files are independent of the
+    storage order). Adam moments follow the stored order. Without ``map_shape`` it is a Linear.
     """
 
+    def __init__(self, in_features: int, out_features: int, map_shape: tuple[int, int, int] | None = None,
+                 bias: bool = True, device=None, dtype=None):
+        super().__init__(in_features, out_features, bias, device=device, dtype=dtype)
+        if map_shape is not None:
+            map_shape = tuple(int(d) for d in map_shape)
+            assert len(map_shape) == 3 and map_shape[0] * map_shape[1] * map_shape[2] == in_features, (
+                f"map_shape {map_shape} does not flatten to in_features={in_features}")
+        self.map_shape = map_shape
+
+    # the stored (O, H*W*C) order <-> the meaning's (O, C*H*W) order
+    def to_flat_order(self, weight: Tensor, dtype: torch.dtype | None = None) -> Tensor:
+        """(O, H*W*C) stored weight -> (O, C*H*W) NCHW-flatten weight, cast to ``dtype`` in the same copy."""
+        c, h, w = self.map_shape
+        out = torch.empty((weight.shape[0], c, h, w), dtype=dtype or weight.dtype, device=weight.device)
+        return out.copy_(weight.view(-1, h, w, c).permute(0, 3, 1, 2)).view(weight.shape[0], -1)
+
+    def to_map_order(self, weight: Tensor) -> Tensor:
+        """(O, C*H*W) NCHW-flatten weight -> (O, H*W*C) stored order."""
+        c, h, w = self.map_shape
+        return weight.reshape(-1, c, h, w).permute(0, 2, 3, 1).reshape(weight.shape[0], -1)
+
+    def flat_weight(self) -> Tensor:
+        """The weight in its NCHW-flatten meaning (a copy when stored in map order)."""
+        return self.weight if self.map_shape is None else self.to_flat_order(self.weight)
+
     def forward(self, x: Tensor) -> Tensor:
-        if x.ndim != 4:
-            return super().forward(x)
-        if not x.is_contiguous(memory_format=torch.channels_last):
-            return super().forward(x.flatten(1))
-        b, c, h, w = x.shape
-        weight = self.weight
-        dtype = compute_dtype(x.device.type, weight.dtype)
-        # one kernel: cast and permute (O, C, H, W) -> (O, H, W, C); copy_ carries the gradient back
-        permuted = torch.empty((weight.shape[0], h, w, c), dtype=dtype, device=weight.device)
-        permuted = permuted.copy_(weight.view(-1, c, h, w).permute(0, 2, 3, 1)).view(weight.shape[0], -1)
+        if self.map_shape is None:
+            return super().forward(x.flatten(1) if x.ndim == 4 else x)
+        if x.ndim == 4 and tuple(x.shape[1:]) == self.map_shape and x.is_contiguous(memory_format=torch.channels_last):
+            return super().forward(x.permute(0, 2, 3, 1).reshape(x.shape[0], -1))  # a view: (B, H*W*C)
+        dtype = compute_dtype(x.device.type, self.weight.dtype)  # cast and permute in one copy
         bias = None if self.bias is None else self.bias.to(dtype)
-        return nn.functional.linear(x.permute(0, 2, 3, 1).reshape(b, -1).to(dtype), permuted, bias)
+        return nn.functional.linear(x.flatten(1).to(dtype), self.to_flat_order(self.weight, dtype), bias)
+
+    def _save_to_state_dict(self, destination, prefix, keep_vars):
+        super()._save_to_state_dict(destination, prefix, keep_vars)
+        if self.map_shape is not None:
+            weight = destination[prefix + "weight"]
+            destination[prefix + "weight"] = self.to_flat_order(weight if keep_vars else weight.detach())
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys,
+                              unexpected_keys, error_msgs):
+        key = prefix + "weight"
+        if self.map_shape is not None and key in state_dict and state_dict[key].shape == self.weight.shape:
+            state_dict[key] = self.to_map_order(state_dict[key])  # load_state_dict passes its own copy of the dict
+        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys,
+                                      unexpected_keys, error_msgs)
 
 
-def make_head(trunk_dim: int, feature_dim: int, layer_norm: bool, tanh: bool) -> nn.Module:
+def make_head(trunk_dim: int, feature_dim: int, layer_norm: bool, tanh: bool,
+              map_shape: tuple[int, int, int] | None = None) -> nn.Module:
     """MapLinear(trunk_dim, feature_dim) -> LayerNorm (if layer_norm) -> tanh (if tanh).
 
-    feature_dim == 0 gives ``nn.Identity`` (z is the flattened trunk output). The Linear is
+    feature_dim == 0 gives ``nn.Identity`` (z is the flattened trunk output). ``map_shape``: the
+    trunk's (C, H, W) map, when it has one, so the head can read it in place. The Linear is
     orthogonally initialised with zero bias (SAC-AE, Yarats et al. 2019, code ``weight_init``).
     """
     if feature_dim == 0:
         return nn.Identity()
-    layers: list[nn.Module] = [MapLinear(trunk_dim, feature_dim)]
+    layers: list[nn.Module] = [MapLinear(trunk_dim, feature_dim, map_shape)]
     if layer_norm:
         layers.append(nn.LayerNorm(feature_dim))
     if tanh:
@@ -91,6 +129,7 @@ class Encoder(nn.Module):
         self.obs_shape = tuple(int(s) for s in obs_shape)
         self.pixels = pixels
         self.trunk = trunk
+        self.trunk_map_shape: tuple[int, int, int] | None = None  # (C, H, W) of a 4-d trunk output
         self.trunk_dim = trunk_dim if trunk_dim is not None else self._probe_trunk_dim()
         self._head_spec = (int(feature_dim), bool(layer_norm), bool(tanh))
         self.head = self.new_head()
@@ -106,6 +145,8 @@ class Encoder(nn.Module):
             device = param.device if param is not None else None
             h = self.trunk(torch.zeros(1, *self.obs_shape, dtype=dtype, device=device))
         self.trunk.train(was_training)
+        if h.ndim == 4:
+            self.trunk_map_shape = tuple(int(d) for d in h.shape[1:])
         return int(h.flatten(1).shape[1])
 
     def encode_trunk(self, obs: Tensor, flat: bool = True) -> Tensor:
@@ -128,7 +169,8 @@ class Encoder(nn.Module):
     @property
     def heads_take_maps(self) -> bool:
         """The head starts with a MapLinear, so ``encode_trunk(obs, flat=False)`` maps can feed it."""
-        return isinstance(self.head, nn.Sequential) and isinstance(self.head[0], MapLinear)
+        return (isinstance(self.head, nn.Sequential) and isinstance(self.head[0], MapLinear)
+                and self.head[0].map_shape is not None)
 
     def forward(self, obs: Tensor) -> Tensor:
         """obs (B, *obs_shape) -> z (B, repr_dim)."""
@@ -136,7 +178,7 @@ class Encoder(nn.Module):
 
     def new_head(self) -> nn.Module:
         """A freshly initialised head of this encoder's architecture (e.g. the SAC-AE actor's)."""
-        head = make_head(self.trunk_dim, *self._head_spec)
+        head = make_head(self.trunk_dim, *self._head_spec, map_shape=self.trunk_map_shape)
         param = next(self.trunk.parameters(), None)
         return head.to(param.device) if param is not None else head
 
@@ -148,7 +190,11 @@ class Encoder(nn.Module):
 def orthogonal_init_(module: nn.Module) -> None:
     """Linear: orthogonal weight, zero bias (SAC-AE ``weight_init``). Other modules untouched."""
     if isinstance(module, nn.Linear):
-        nn.init.orthogonal_(module.weight)
+        if isinstance(module, MapLinear) and module.map_shape is not None:
+            with torch.no_grad():  # drawn in the NCHW-flatten meaning, stored in map order
+                module.weight.copy_(module.to_map_order(nn.init.orthogonal_(torch.empty_like(module.weight))))
+        else:
+            nn.init.orthogonal_(module.weight)
         if module.bias is not None:
             nn.init.zeros_(module.bias)
 
