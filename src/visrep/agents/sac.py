@@ -219,7 +219,7 @@ class SAC:
             self.objective.after_update(self.encoder)
         metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
                         "critic/target_q": target_q.mean().item()})
-        return metrics, torch.cat(hs)[:size]
+        return metrics, (hs[0] if len(hs) == 1 else torch.cat(hs))[:size]  # one chunk: no 20 MB copy
 
     def _q_net(self, critic: nn.Module, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         with autocast(self.device, self.precision):

@@ -61,13 +61,18 @@ def _batch(batch_size: int):
                  discount=torch.full((batch_size, 1), 0.99), next_obs=obs.roll(1, 0))
 
 
-def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int) -> float:
+def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int, rounds: int = 3) -> float:
+    """Updates/s: the best of ``rounds`` timings of ``repeats`` updates, measured as ``matmul_peak``
+    is (on a shared VM one slow timing says more about the neighbours than about the code)."""
     agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
     agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
-    start = time.perf_counter()
-    for step in range(repeats):
-        agent.update(batch, step)
-    return repeats / (time.perf_counter() - start)
+    best = 0.0
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for step in range(repeats):
+            agent.update(batch, step)
+        best = max(best, repeats / (time.perf_counter() - start))
+    return best
 
 
 def update_flops(batch_size: int) -> float:
