@@ -61,13 +61,18 @@ def _batch(batch_size: int):
                  discount=torch.full((batch_size, 1), 0.99), next_obs=obs.roll(1, 0))
 
 
-def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int, rounds: int = 3) -> float:
+def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int, rounds: int = 3,
+                 between=None) -> float:
     """Updates/s: the best of ``rounds`` timings of ``repeats`` updates, measured as ``matmul_peak``
-    is (on a shared VM one slow timing says more about the neighbours than about the code)."""
+    is (on a shared VM one slow timing says more about the neighbours than about the code).
+    ``between()``, if given, runs before each round: the bench times a matmul-peak round there, so
+    the update and the peak it is compared with are measured interleaved, under the same load."""
     agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
     agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
     best = 0.0
     for _ in range(rounds):
+        if between is not None:
+            between()
         start = time.perf_counter()
         for step in range(repeats):
             agent.update(batch, step)
@@ -85,18 +90,33 @@ def update_flops(batch_size: int) -> float:
     return float(counter.get_total_flops())
 
 
-def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, rounds: int = 3) -> float:
-    """GFLOP/s of an n x n matmul: the best of ``rounds`` timings of ``repeats`` products (a peak, so
-    the fraction of it an update reaches is not flattered by one slow timing)."""
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    a @ b
-    best = 0.0
-    for _ in range(rounds):
+class MatmulPeak:
+    """GFLOP/s of an n x n matmul, one timed round (``repeats`` products) per call; ``best`` is the
+    peak so far (so the fraction of it an update reaches is not flattered by one slow timing)."""
+
+    def __init__(self, dtype=torch.bfloat16, n: int = 4096, repeats: int = 5):
+        self.a, self.b, self.n, self.repeats = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype), n, repeats
+        self.a @ self.b
+        self.rounds: list[float] = []
+
+    def __call__(self) -> float:
         start = time.perf_counter()
-        for _ in range(repeats):
-            a @ b
-        best = max(best, 2 * n**3 * repeats / (time.perf_counter() - start) / 1e9)
-    return best
+        for _ in range(self.repeats):
+            self.a @ self.b
+        self.rounds.append(2 * self.n**3 * self.repeats / (time.perf_counter() - start) / 1e9)
+        return self.rounds[-1]
+
+    @property
+    def best(self) -> float:
+        return max(self.rounds)
+
+
+def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, rounds: int = 3) -> float:
+    """The best of ``rounds`` MatmulPeak rounds."""
+    peak = MatmulPeak(dtype, n, repeats)
+    for _ in range(rounds):
+        peak()
+    return peak.best
 
 
 def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
@@ -112,7 +132,9 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
         result["updates_per_s_bf16_default_malloc"] = update_speed("bf16", True, batch_size, repeats)
     result["malloc_tuned"] = tune_malloc()
     result["updates_per_s_fp32"] = update_speed("fp32", False, batch_size, repeats)
-    fast = {"precision=bf16 channels_last=true": update_speed("bf16", True, batch_size, repeats)}
+    peak = MatmulPeak(torch.bfloat16)  # timed interleaved with the fast update's rounds
+    fast = {"precision=bf16 channels_last=true": update_speed("bf16", True, batch_size, repeats, rounds=5,
+                                                              between=peak)}
     result["updates_per_s_fast_variants"] = fast
     result["fast_setting"] = max(fast, key=fast.get)
     result["updates_per_s_fast"] = fast[result["fast_setting"]]
@@ -121,7 +143,8 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
     result["update_gflop"] = flops / 1e9
     result["update_gflops_fast"] = flops * result["updates_per_s_fast"] / 1e9
     result["update_gflops_fp32"] = flops * result["updates_per_s_fp32"] / 1e9
-    result["matmul_peak_gflops_bf16"] = matmul_peak(torch.bfloat16)
+    result["matmul_peak_gflops_bf16"] = peak.best
+    result["matmul_gflops_bf16_rounds"] = peak.rounds
     result["matmul_peak_gflops_fp32"] = matmul_peak(torch.float32)
     result["fast_fraction_of_bf16_peak"] = result["update_gflops_fast"] / result["matmul_peak_gflops_bf16"]
     return result
