@@ -70,6 +70,33 @@ def test_random_shift_channels_last_writes_that_layout_with_the_same_values():
     assert torch.equal(cl, flat)
 
 
+def test_shift_to_bf16_channels_last_equals_the_gather_and_cast(monkeypatch, tmp_path):
+    from visrep import native
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # a fresh cache: compiled here, if a compiler exists
+    native.library.cache_clear()
+    x = images(batch=7, size=20)
+    ref = augment.random_shift(x, pad=4, generator=seeded(5), channels_last=True).to(torch.bfloat16)
+    threads_before = torch.get_num_threads()
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        out = augment.random_shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16)
+        assert out.dtype == torch.bfloat16 and out.is_contiguous(memory_format=torch.channels_last)
+        assert torch.equal(out, ref)
+    torch.set_num_threads(threads_before)
+    top, left = torch.tensor([-30, -1, 0, 3, 19, 25, 2]), torch.tensor([0, 40, -5, 1, -2, 7, -19])
+    if native.library() is not None:  # the compiled pass itself, on shifts beyond the pad too
+        direct = native.shift_to_bf16_channels_last(x, top, left)
+        assert torch.equal(direct, augment._window(x, top, left, 20, 20, True).to(torch.bfloat16))
+        assert list(tmp_path.glob("visrep/kernels-*.so"))
+    monkeypatch.setenv("VISREP_NATIVE", "0")  # opting out keeps the PyTorch path, same values
+    native.library.cache_clear()
+    assert native.library() is None and native.shift_to_bf16_channels_last(x, top, left) is None
+    out = augment.random_shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16)
+    assert torch.equal(out, ref)
+    native.library.cache_clear()
+
+
 def test_random_crop_is_a_window_of_the_input():
     x = images()
     out = augment.random_crop(x, size=20, generator=seeded(0))

@@ -67,15 +67,26 @@ def none(x: Tensor, generator: torch.Generator | None = None) -> Tensor:
 
 
 def random_shift(x: Tensor, pad: int = 4, generator: torch.Generator | None = None,
-                 channels_last: bool = False) -> Tensor:
+                 channels_last: bool = False, dtype: torch.dtype | None = None) -> Tensor:
     """DrQ random shift (Kostrikov et al. 2020, Sec. 3.1): replicate-pad by ``pad``, crop back to
-    H x W at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact;
-    ``channels_last`` returns that memory format (same values) for encoders that read it.
+    H x W at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact.
+
+    For the encoders that read it: ``channels_last`` returns that memory format and ``dtype`` casts
+    (exact for pixel values in bf16 / float), the same values either way. A uint8 CPU batch asked for
+    as bf16 channels_last goes through one compiled pass (``visrep.native``) when a C compiler is
+    available, else through the gather and a cast.
     """
     b, _, h, w = x.shape
     top = _randint(-pad, pad, b, x, generator)
     left = _randint(-pad, pad, b, x, generator)
-    return _window(x, top, left, h, w, channels_last)
+    if channels_last and dtype == torch.bfloat16:
+        from visrep.native import shift_to_bf16_channels_last
+
+        out = shift_to_bf16_channels_last(x, top, left)
+        if out is not None:
+            return out
+    out = _window(x, top, left, h, w, channels_last)
+    return out if dtype is None else out.to(dtype)
 
 
 def random_crop(x: Tensor, size: int, generator: torch.Generator | None = None) -> Tensor:

@@ -88,7 +88,8 @@ class DrQv2:
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
         self.critic_opt = adam(critic_params, lr=cfg.lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last,
+                                 torch.bfloat16 if precision == "bf16" else None)
 
     def _trunk(self, obs: Tensor) -> Tensor:
         if self.channels_last:

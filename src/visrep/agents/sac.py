@@ -67,15 +67,15 @@ class SACConfig:
 AGENT_AUGMENTS = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
 
 
-def agent_augment(name: str, pad: int, channels_last: bool = False):
+def agent_augment(name: str, pad: int, channels_last: bool = False, dtype: torch.dtype | None = None):
     """An augmentation that keeps the input shape, as the RL agents need.
 
-    shift: DrQ's pad-and-crop by ``pad`` pixels (written in channels_last layout directly for an
-    agent that encodes that layout); resized_crop: RAD's crop (a random crop of at least H - 2*pad
-    pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
+    shift: DrQ's pad-and-crop by ``pad`` pixels, written straight in the layout (``channels_last``)
+    and dtype (``dtype``, e.g. bf16) the agent's encoder reads; resized_crop: RAD's crop (a random
+    crop of at least H - 2*pad pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
     """
     if name == "shift":
-        return augmentations.get("shift", pad=pad, channels_last=channels_last)
+        return augmentations.get("shift", pad=pad, channels_last=channels_last, dtype=dtype)
     if name == "resized_crop":
         return lambda x: augmentations.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
     return augmentations.get(name)
@@ -114,8 +114,13 @@ class SAC:
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last, self._input_dtype)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
+
+    @property
+    def _input_dtype(self) -> torch.dtype | None:
+        """bf16 for pixel batches of a bf16 agent (integers <= 255 are exact in it), else None (kept)."""
+        return torch.bfloat16 if self.precision == "bf16" else None
 
     @property
     def alpha(self) -> Tensor:

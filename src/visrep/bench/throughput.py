@@ -95,7 +95,8 @@ class MatmulPeak:
     peak so far (so the fraction of it an update reaches is not flattered by one slow timing)."""
 
     def __init__(self, dtype=torch.bfloat16, n: int = 4096, repeats: int = 5):
-        self.a, self.b, self.n, self.repeats = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype), n, repeats
+        self.a, self.b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+        self.n, self.repeats = n, repeats
         self.a @ self.b
         self.rounds: list[float] = []
 
