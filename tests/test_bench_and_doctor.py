@@ -17,7 +17,7 @@ def test_throughput_bench_reports_every_key_on_a_tiny_setting():
 def test_doctor_json(capsys):
     main(["doctor", "--json"])
     report = json.loads(capsys.readouterr().out)
-    assert {"MUJOCO_GL", "torch_threads", "suites"} <= set(report)
+    assert {"MUJOCO_GL", "torch_threads", "native_kernels", "suites"} <= set(report)
     assert any(s.get("suite") == "fake" and s.get("ok") for s in report["suites"])
 
 

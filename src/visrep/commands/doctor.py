@@ -23,6 +23,7 @@ def main(args: argparse.Namespace) -> int:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cuda": torch.cuda.is_available(),
         "bf16_matmul_speedup": _bf16_speedup(),
+        "native_kernels": _native_status(),
         "suites": check_suites(),
     }
     if args.json:
@@ -37,6 +38,18 @@ def main(args: argparse.Namespace) -> int:
         status = "ok  " if suite.get("ok") else "FAIL"
         print(f"  [{status}] {suite.get('suite')}: {suite.get('detail')}")
     return 0 if all(s.get("ok") or s.get("optional") for s in report["suites"]) else 1
+
+
+def _native_status() -> str:
+    """Whether the compiled input kernel (visrep.native) is in use, and why not."""
+    from visrep import native
+
+    if os.environ.get("VISREP_NATIVE", "1") == "0":
+        return "off (VISREP_NATIVE=0): the PyTorch input path"
+    lib = native.library()
+    if lib is None:
+        return "not available (no working C compiler: set CC or install gcc): the PyTorch input path"
+    return f"compiled: {lib._name}"
 
 
 def _bf16_speedup(n: int = 1024) -> float:
