@@ -45,7 +45,7 @@ def _window(x: Tensor, top: Tensor, left: Tensor, out_h: int, out_w: int,
 
     x: (B, C, H, W); top, left: (B,) int64 (may be negative). Returns (B, C, out_h, out_w), in
     channels_last memory format if asked: the gather then writes that layout directly, which costs
-    about what the NCHW gather does and saves a separate layout copy (~40 % of the pair here).
+    about what the NCHW gather does and saves the separate layout copy (~3 of ~11 ms at 256x9x84x84).
     """
     b, c, h, w = x.shape
     rows = (top[:, None] + torch.arange(out_h, device=x.device)).clamp_(0, h - 1)
