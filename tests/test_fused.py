@@ -55,6 +55,25 @@ def test_fused_values_and_gradients_match_eager_bf16():
         assert (a - ref).norm() <= 2 * (b - ref).norm() + 1e-2 * ref.norm()
 
 
+@pytest.mark.parametrize("nchw_gradient", [False, True])
+def test_in_place_relu_masks_give_the_same_gradients_bit_for_bit(monkeypatch, nchw_gradient):
+    enc, _, x = _pair()
+
+    def grads():
+        enc.zero_grad(set_to_none=True)
+        with torch.autocast("cpu", torch.bfloat16):
+            h = enc.encode_trunk(x, flat=nchw_gradient)  # flat: the last layer gets an NCHW gradient
+            z = enc.head(h)
+        z.float().pow(2).sum().backward()
+        return [p.grad.clone() for p in enc.parameters()]
+
+    in_place = grads()
+    out_of_place = fused.relu_backward
+    monkeypatch.setattr(fused, "relu_backward", lambda g, o, inplace=False: out_of_place(g, o))
+    for a, b in zip(in_place, grads(), strict=True):
+        assert torch.equal(a, b)
+
+
 def test_fused_layer_equals_eager_conv_relu_exactly_and_takes_nchw_gradients():
     torch.manual_seed(1)
     conv = torch.nn.Conv2d(4, 5, 3, stride=2).to(memory_format=torch.channels_last)

@@ -67,8 +67,9 @@ class ConvTrunk(nn.Module):
         return self.convs(normalise_pixels(obs))
 
     def _fused(self, x: Tensor, first_scale: float = 1.0) -> Tensor:
-        for i in range(0, len(self.convs), 2):  # (conv, ReLU) pairs
-            x = conv_relu(self.convs[i], x, scale=first_scale if i == 0 else 1.0)
+        last = len(self.convs) - 2
+        for i in range(0, len(self.convs), 2):  # (conv, ReLU) pairs; each inner output feeds only the next
+            x = conv_relu(self.convs[i], x, scale=first_scale if i == 0 else 1.0, private_grad=i < last)
         return x
 
 

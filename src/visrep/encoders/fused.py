@@ -38,46 +38,60 @@ def wants_fused(x: Tensor) -> bool:
             and x.ndim == 4 and x.is_contiguous(memory_format=torch.channels_last) and fused_available())
 
 
-def relu_backward(grad: Tensor, out: Tensor) -> Tensor:
+def relu_backward(grad: Tensor, out: Tensor, inplace: bool = False) -> Tensor:
     """``grad * (out > 0)`` for a ReLU output ``out``. For bf16 it runs on the int16 bit patterns:
     a ReLU output is +0 or positive, and a non-negative bf16 is positive as an int16 exactly when it
     is > 0, so the result is bit-identical; the integer kernel is 2-4x faster than the bf16 one on a
-    channels_last map here (the float kernel converts every element to fp32 and back)."""
+    channels_last map here (the float kernel converts every element to fp32 and back).
+
+    ``inplace`` writes the result into ``grad`` (~20 % faster on these maps: no fresh 27 MB buffer);
+    only for a gradient nobody else holds."""
     if grad.dtype == out.dtype == torch.bfloat16 and grad.stride() == out.stride():
-        return torch.ops.aten.threshold_backward(grad.view(torch.int16), out.view(torch.int16), 0).view(torch.bfloat16)
+        g16, o16 = grad.view(torch.int16), out.view(torch.int16)
+        if inplace:
+            torch.ops.aten.threshold_backward.grad_input(g16, o16, 0, grad_input=g16)
+            return grad
+        return torch.ops.aten.threshold_backward(g16, o16, 0).view(torch.bfloat16)
     return torch.ops.aten.threshold_backward(grad, out, 0)
 
 
 class _ConvReLU(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, stride: list, padding: list) -> Tensor:
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, stride: list, padding: list,
+                private_grad: bool = False) -> Tensor:
         out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, padding, stride, [1, 1], 1, "relu", [], "")
         ctx.save_for_backward(x, weight, out)
-        ctx.conv = (stride, padding, bias is not None)
+        ctx.conv = (stride, padding, bias is not None, private_grad)
         return out
 
     @staticmethod
     def backward(ctx, grad: Tensor):
         x, weight, out = ctx.saved_tensors
-        stride, padding, has_bias = ctx.conv
+        stride, padding, has_bias, private_grad = ctx.conv
         # a flat (NCHW-order) h sends the last layer an NCHW gradient; a mixed-format threshold runs ~15x
         # slower than one copy to channels_last followed by a same-format one. A MapLinear head reading the
         # map in place sends it channels_last already, and the copy is a no-op.
-        grad = relu_backward(grad.contiguous(memory_format=torch.channels_last), out)
+        cl = grad.contiguous(memory_format=torch.channels_last)
+        # the mask may overwrite the gradient when it is ours alone: a copy made here, or (private_grad)
+        # the input gradient of the next fused layer, which nothing else reads
+        grad = relu_backward(cl, out, inplace=private_grad or cl is not grad)
         mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1], has_bias and ctx.needs_input_grad[2]]
         grad_x, grad_w, grad_b = torch.ops.aten.convolution_backward(
             grad, x, weight, [weight.shape[0]] if has_bias else None, stride, padding, [1, 1], False, [0, 0], 1, mask)
-        return grad_x, grad_w, grad_b, None, None
+        return grad_x, grad_w, grad_b, None, None, None
 
 
-def conv_relu(conv: nn.Conv2d, x: Tensor, scale: float = 1.0) -> Tensor:
+def conv_relu(conv: nn.Conv2d, x: Tensor, scale: float = 1.0, private_grad: bool = False) -> Tensor:
     """relu(conv(scale * x)) in bf16 through the fused kernel, computed as relu(conv(x; scale * W)).
 
     The casts (and the scaling) stay outside the Function, so autograd maps the bf16 weight gradients
-    back to the fp32 parameters, as autocast does for ``nn.Conv2d``.
+    back to the fp32 parameters, as autocast does for ``nn.Conv2d``. ``private_grad``: the output is
+    read by one other fused layer only, so its gradient (that layer's input gradient) may be masked in
+    place; leave it False for an output anything else may read.
     """
     dtype = torch.bfloat16
     with torch.autocast("cpu", enabled=False):
         weight = conv.weight * scale if scale != 1.0 else conv.weight
         bias = None if conv.bias is None else conv.bias.to(dtype)
-        return _ConvReLU.apply(x.to(dtype), weight.to(dtype), bias, list(conv.stride), list(conv.padding))
+        return _ConvReLU.apply(x.to(dtype), weight.to(dtype), bias, list(conv.stride), list(conv.padding),
+                               private_grad)
