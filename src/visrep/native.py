@@ -123,6 +123,8 @@ def _workers(threads: int) -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:  # one pool per process and size (a forked child builds its own)
         if _pool is None or _pool[0] != os.getpid() or _pool[1] != threads:
+            if _pool is not None and _pool[0] == os.getpid():
+                _pool[2].shutdown(wait=False)  # the thread count changed: retire the old workers
             _pool = (os.getpid(), threads, ThreadPoolExecutor(threads, thread_name_prefix="visrep-native"))
         return _pool[2]
 
