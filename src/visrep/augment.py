@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from visrep.config import ConfigError, close_match_hint
+from visrep.native import shift_to_bf16_channels_last
 
 
 # ---------------------------------------------------------------- randomness helpers
@@ -80,8 +81,6 @@ def random_shift(x: Tensor, pad: int = 4, generator: torch.Generator | None = No
     top = _randint(-pad, pad, b, x, generator)
     left = _randint(-pad, pad, b, x, generator)
     if channels_last and dtype == torch.bfloat16:
-        from visrep.native import shift_to_bf16_channels_last
-
         out = shift_to_bf16_channels_last(x, top, left)
         if out is not None:
             return out

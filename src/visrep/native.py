@@ -97,10 +97,24 @@ def _compile(cc: str, target: Path) -> bool:
     return False
 
 
+def _opted_out() -> bool:
+    return os.environ.get("VISREP_NATIVE", "1") == "0"
+
+
+def status() -> str:
+    """One line for ``visrep doctor``: the kernel in use, or why not."""
+    if _opted_out():
+        return "off (VISREP_NATIVE=0): the PyTorch input path"
+    lib = library()
+    if lib is None:
+        return "not available (no working C compiler: set CC or install gcc): the PyTorch input path"
+    return f"compiled: {lib._name}"
+
+
 @functools.lru_cache(maxsize=1)
 def library() -> ctypes.CDLL | None:
     """The compiled kernels, or None (no compiler, ``VISREP_NATIVE=0``, or the build failed)."""
-    if os.environ.get("VISREP_NATIVE", "1") == "0" or not platform.system() == "Linux":
+    if _opted_out() or not platform.system() == "Linux":
         return None
     cc = next((path for name in (os.environ.get("CC"), "cc", "gcc") if name and (path := shutil.which(name))), None)
     if cc is None:

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from visrep.agents.networks import TwinQ, adam, mlp
-from visrep.agents.sac import AGENT_AUGMENTS, agent_augment
+from visrep.agents.sac import AGENT_AUGMENTS, agent_augment, optimizer_params, pixel_input_dtype
 from visrep.agents.targets import soft_update_, td_target
 from visrep.types import Batch
 from visrep.utils import autocast
@@ -88,8 +88,7 @@ class DrQv2:
         critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
         self.critic_opt = adam(critic_params, lr=cfg.lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last,
-                                 torch.bfloat16 if precision == "bf16" else None)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last, pixel_input_dtype(precision))
 
     def _trunk(self, obs: Tensor) -> Tensor:
         if self.channels_last:
@@ -154,7 +153,7 @@ def _step(opt: torch.optim.Optimizer, loss: Tensor) -> None:
     if not torch.isfinite(loss):
         raise FloatingPointError(f"non-finite loss {loss.item()}: lower agent.lr or try precision=fp32")
     opt.zero_grad(set_to_none=True)
-    loss.backward(inputs=[p for group in opt.param_groups for p in group["params"]])
+    loss.backward(inputs=optimizer_params([opt]))
     opt.step()
 
 

@@ -81,6 +81,17 @@ def agent_augment(name: str, pad: int, channels_last: bool = False, dtype: torch
     return augmentations.get(name)
 
 
+def pixel_input_dtype(precision: str) -> torch.dtype | None:
+    """The dtype a bf16 agent's augmentation writes its pixel batches in (integers <= 255 are exact
+    in bf16), or None: keep uint8 / the input dtype."""
+    return torch.bfloat16 if precision == "bf16" else None
+
+
+def optimizer_params(optimizers: list) -> list[Tensor]:
+    """The parameters of these optimizers (None entries skipped), in order."""
+    return [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]]
+
+
 def encoder_frozen(encoder: nn.Module) -> bool:
     return not any(p.requires_grad for p in encoder.parameters())
 
@@ -114,13 +125,8 @@ class SAC:
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last, self._input_dtype)
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last, pixel_input_dtype(precision))
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
-
-    @property
-    def _input_dtype(self) -> torch.dtype | None:
-        """bf16 for pixel batches of a bf16 agent (integers <= 255 are exact in it), else None (kept)."""
-        return torch.bfloat16 if self.precision == "bf16" else None
 
     @property
     def alpha(self) -> Tensor:
@@ -248,16 +254,14 @@ class SAC:
         """Gradients for these optimizers' parameters only: the actor loss runs through the critic,
         whose weight gradients it must not pay for (nor leave behind)."""
         _zero_grad(optimizers)
-        params = [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]]
-        _backward(loss, params)
+        _backward(loss, optimizer_params(optimizers))
         self._clip_and_step(optimizers)
 
     def _clip_and_step(self, optimizers: list) -> None:
         optimizers = [opt for opt in optimizers if opt is not None]
         if self.cfg.grad_clip > 0:
             for opt in optimizers:
-                params = [p for g in opt.param_groups for p in g["params"]]
-                torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
+                torch.nn.utils.clip_grad_norm_(optimizer_params([opt]), self.cfg.grad_clip)
         for opt in optimizers:
             opt.step()
 

@@ -14,6 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import torch
 
+    from visrep import native
     from visrep.envs.doctor import check_suites
 
     report = {
@@ -23,7 +24,7 @@ def main(args: argparse.Namespace) -> int:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cuda": torch.cuda.is_available(),
         "bf16_matmul_speedup": _bf16_speedup(),
-        "native_kernels": _native_status(),
+        "native_kernels": native.status(),
         "suites": check_suites(),
     }
     if args.json:
@@ -38,18 +39,6 @@ def main(args: argparse.Namespace) -> int:
         status = "ok  " if suite.get("ok") else "FAIL"
         print(f"  [{status}] {suite.get('suite')}: {suite.get('detail')}")
     return 0 if all(s.get("ok") or s.get("optional") for s in report["suites"]) else 1
-
-
-def _native_status() -> str:
-    """Whether the compiled input kernel (visrep.native) is in use, and why not."""
-    from visrep import native
-
-    if os.environ.get("VISREP_NATIVE", "1") == "0":
-        return "off (VISREP_NATIVE=0): the PyTorch input path"
-    lib = native.library()
-    if lib is None:
-        return "not available (no working C compiler: set CC or install gcc): the PyTorch input path"
-    return f"compiled: {lib._name}"
 
 
 def _bf16_speedup(n: int = 1024) -> float:
