@@ -88,6 +88,9 @@ def test_shift_to_bf16_channels_last_equals_the_gather_and_cast(monkeypatch, tmp
     if native.library() is not None:  # the compiled pass itself, on shifts beyond the pad too
         direct = native.shift_to_bf16_channels_last(x, top, left)
         assert torch.equal(direct, augment._window(x, top, left, 20, 20, True).to(torch.bfloat16))
+        odd = images(batch=7, channels=4, size=13, seed=3)  # the loop for channel counts other than 9
+        assert torch.equal(native.shift_to_bf16_channels_last(odd, top, left),
+                           augment._window(odd, top, left, 13, 13, True).to(torch.bfloat16))
         assert list(tmp_path.glob("visrep/kernels-*.so"))
     monkeypatch.setenv("VISREP_NATIVE", "0")  # opting out keeps the PyTorch path, same values
     native.library.cache_clear()

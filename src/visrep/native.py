@@ -1,7 +1,7 @@
 """A small C kernel compiled on first use: the DrQ shift of a uint8 batch straight into bf16 NHWC.
 
 The agents' input step (random shift -> channels_last -> bf16) is three memory passes in PyTorch and
-~10 ms per 256x9x84x84 batch on a 2-core CPU; this one pass takes ~4 ms. There is no build step at
+~10 ms per 256x9x84x84 batch on a 2-core CPU; this one pass takes ~3.5 ms. There is no build step at
 install: the first call compiles the source below with the system C compiler (``$CC``, else ``cc`` /
 ``gcc``, ~0.2 s) into ``$XDG_CACHE_HOME/visrep`` (default ``~/.cache/visrep``), keyed on the source,
 the compiler and this CPU's flags, written atomically. Without a compiler, or with
@@ -28,39 +28,56 @@ from torch import Tensor
 
 _SOURCE = r"""
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
+/* bf16 bit pattern of an integer 0..255: the top half of its float (exact: 8 significant bits) */
+static inline uint16_t u8_to_bf16(uint8_t v) {
+    float f = (float)v;
+    uint32_t bits;
+    memcpy(&bits, &f, 4);
+    return (uint16_t)(bits >> 16);
+}
+
 /* out[b, y, x, c] = bf16(in[b, c, clamp(y + top[b]), clamp(x + left[b])]) for b < n:
-   a per-sample shift with replicate borders, NCHW uint8 -> NHWC bf16 bit patterns (exact: an
-   integer <= 255 has 8 significant bits, bf16 keeps 8). */
-void shift_u8_nchw_to_bf16_nhwc(const uint8_t *in, const int64_t *top, const int64_t *left,
-                                uint16_t *out, int64_t n, int64_t C, int64_t H, int64_t W) {
-    uint16_t lut[256];
-    for (int i = 0; i < 256; i++) {
-        float v = (float)i;
-        uint32_t bits;
-        memcpy(&bits, &v, 4);
-        lut[i] = (uint16_t)(bits >> 16);
-    }
-    int64_t cols[W];
+   a per-sample shift with replicate borders, NCHW uint8 -> NHWC bf16 bit patterns. Row by row:
+   each channel's shifted row is converted into a small planar buffer (contiguous, vectorised by the
+   compiler), then interleaved into the output row (a fixed-count inner loop for 9 channels, the
+   DrQ stack of 3 RGB frames). Returns 0, or -1 when the row buffer cannot be allocated. */
+int shift_u8_nchw_to_bf16_nhwc(const uint8_t *in, const int64_t *top, const int64_t *left,
+                               uint16_t *out, int64_t n, int64_t C, int64_t H, int64_t W) {
+    uint16_t *tmp = malloc((size_t)(C * W) * sizeof(uint16_t));
+    if (tmp == NULL) return -1;
     for (int64_t b = 0; b < n; b++) {
         const uint8_t *src = in + b * C * H * W;
         uint16_t *dst = out + b * H * W * C;
-        for (int64_t x = 0; x < W; x++) {
-            int64_t col = x + left[b];
-            cols[x] = col < 0 ? 0 : (col >= W ? W - 1 : col);
-        }
+        const int64_t l = left[b];
+        const int64_t x0 = l < 0 ? (-l < W ? -l : W) : 0;   /* x < x0 reads column 0 */
+        const int64_t x1 = l > 0 ? (W - l > x0 ? W - l : x0) : W;  /* x >= x1 reads column W - 1 */
         for (int64_t y = 0; y < H; y++) {
             int64_t r = y + top[b];
             r = r < 0 ? 0 : (r >= H ? H - 1 : r);
-            const uint8_t *row = src + r * W;
+            for (int64_t c = 0; c < C; c++) {
+                const uint8_t *row = src + (c * H + r) * W;
+                uint16_t *t = tmp + c * W;
+                for (int64_t x = 0; x < x0; x++) t[x] = u8_to_bf16(row[0]);
+                for (int64_t x = x0; x < x1; x++) t[x] = u8_to_bf16(row[x + l]);
+                for (int64_t x = x1; x < W; x++) t[x] = u8_to_bf16(row[W - 1]);
+            }
             uint16_t *o = dst + y * W * C;
-            for (int64_t x = 0; x < W; x++) {
-                const uint8_t *p = row + cols[x];
-                for (int64_t c = 0; c < C; c++) o[x * C + c] = lut[p[c * H * W]];
+            if (C == 9) {
+                for (int64_t x = 0; x < W; x++) {
+                    uint16_t *q = o + x * 9;
+                    for (int c = 0; c < 9; c++) q[c] = tmp[c * W + x];
+                }
+            } else {
+                for (int64_t x = 0; x < W; x++)
+                    for (int64_t c = 0; c < C; c++) o[x * C + c] = tmp[c * W + x];
             }
         }
     }
+    free(tmp);
+    return 0;
 }
 """
 
@@ -128,7 +145,7 @@ def library() -> ctypes.CDLL | None:
     except (OSError, subprocess.SubprocessError):
         return None
     fn = lib.shift_u8_nchw_to_bf16_nhwc
-    fn.restype = None
+    fn.restype = ctypes.c_int
     fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int64] * 4
     return lib
 
@@ -160,7 +177,8 @@ def shift_to_bf16_channels_last(x: Tensor, top: Tensor, left: Tensor) -> Tensor 
 
     def part(i: int) -> None:
         lo, hi = bounds[i], bounds[i + 1]
-        fn(x[lo].data_ptr(), top[lo:].data_ptr(), left[lo:].data_ptr(), out[lo].data_ptr(), hi - lo, c, h, w)
+        if fn(x[lo].data_ptr(), top[lo:].data_ptr(), left[lo:].data_ptr(), out[lo].data_ptr(), hi - lo, c, h, w):
+            raise MemoryError(f"visrep native shift: no memory for a {c}x{w} row buffer")
 
     if threads == 1:
         part(0)
