@@ -12,6 +12,9 @@ def test_throughput_bench_reports_every_key_on_a_tiny_setting():
     assert result["replay_bytes_per_transition"] <= 1.2 * result["frame_bytes"]
     assert result["naive_bytes_per_transition"] >= 6 * result["frame_bytes"]
     assert result["update_gflop"] > 0
+    rounds = result["updates_per_s_fast_rounds"]  # the best round is the one reported, timed after a peak round
+    assert len(rounds) == len(result["matmul_gflops_bf16_rounds"]) == 5
+    assert max(rounds) == result["updates_per_s_fast"]
 
 
 def test_doctor_json(capsys):

@@ -62,11 +62,12 @@ def _batch(batch_size: int):
 
 
 def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: int, rounds: int = 3,
-                 between=None) -> float:
+                 between=None, record: list | None = None) -> float:
     """Updates/s: the best of ``rounds`` timings of ``repeats`` updates, measured as ``matmul_peak``
     is (on a shared VM one slow timing says more about the neighbours than about the code).
     ``between()``, if given, runs before each round: the bench times a matmul-peak round there, so
-    the update and the peak it is compared with are measured interleaved, under the same load."""
+    the update and the peak it is compared with are measured interleaved, under the same load.
+    ``record``, if given, receives every round's updates/s (the spread the best is taken from)."""
     agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
     agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
     best = 0.0
@@ -76,7 +77,10 @@ def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: 
         start = time.perf_counter()
         for step in range(repeats):
             agent.update(batch, step)
-        best = max(best, repeats / (time.perf_counter() - start))
+        speed = repeats / (time.perf_counter() - start)
+        best = max(best, speed)
+        if record is not None:
+            record.append(speed)
     return best
 
 
@@ -134,11 +138,13 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
     result["malloc_tuned"] = tune_malloc()
     result["updates_per_s_fp32"] = update_speed("fp32", False, batch_size, repeats)
     peak = MatmulPeak(torch.bfloat16)  # timed interleaved with the fast update's rounds
+    fast_rounds: list[float] = []
     fast = {"precision=bf16 channels_last=true": update_speed("bf16", True, batch_size, repeats, rounds=5,
-                                                              between=peak)}
+                                                              between=peak, record=fast_rounds)}
     result["updates_per_s_fast_variants"] = fast
     result["fast_setting"] = max(fast, key=fast.get)
     result["updates_per_s_fast"] = fast[result["fast_setting"]]
+    result["updates_per_s_fast_rounds"] = fast_rounds  # each timed right after the matmul round listed
     result["speedup_fast_vs_fp32"] = result["updates_per_s_fast"] / result["updates_per_s_fp32"]
     flops = update_flops(batch_size)
     result["update_gflop"] = flops / 1e9
