@@ -103,3 +103,78 @@ def test_int16_relu_backward_is_bit_identical_to_threshold_backward(fmt):
     assert got[0, 0, 0, 1] == 0 and got.stride() == grad.stride()
     # fp32 (and mixed layouts) take the float kernel
     assert torch.equal(fused.relu_backward(grad.float(), out.float()), expected.float())
+
+
+def _onednn_conv_relu(x, weight, bias):
+    w = weight.contiguous(memory_format=torch.channels_last)
+    return torch.ops.mkldnn._convolution_pointwise(x, w, bias, [0, 0], [2, 2], [1, 1], 1, "relu", [], "")
+
+
+def test_amx_convs_give_onednns_values():
+    from visrep import native
+
+    if not native.amx_conv_available():
+        pytest.skip("no AMX conv kernels on this CPU / compiler")
+    g = torch.Generator().manual_seed(0)
+    threads = torch.get_num_threads()
+    cases = [  # (batch, C, H, W, O, bias, stride)
+        (5, 9, 84, 84, 32, True, 2),  # the DrQ first conv
+        (3, 3, 35, 33, 64, False, 2),  # 3 channels, 64 outputs, exactly one tile of 16 columns
+        (2, 10, 40, 41, 32, True, 2),  # 30 of 32 tile columns, an overlapping last tile
+        (5, 32, 41, 41, 32, True, 1),  # the DrQ inner convs
+        (3, 64, 9, 12, 32, False, 1),  # two K tiles per tap, a small map: the batch's end read by copy
+        (2, 32, 3, 3, 64, True, 1),  # one output pixel
+    ]
+    for b, c, h, w, o, with_bias, stride in cases:
+        x = torch.randint(0, 256, (b, c, h, w), generator=g).to(torch.bfloat16)
+        x = (x / 255 if stride == 1 else x).contiguous(memory_format=torch.channels_last)
+        weight = (torch.randn(o, c, 3, 3, generator=g) / (255 if stride == 2 else 10)).to(torch.bfloat16)
+        bias = torch.randn(o, generator=g).to(torch.bfloat16) if with_bias else None
+        w_cl = weight.contiguous(memory_format=torch.channels_last)
+        ref = torch.ops.mkldnn._convolution_pointwise(x, w_cl, bias, [0, 0], [stride] * 2, [1, 1], 1, "relu", [], "")
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            out = native.conv3x3_relu(x, weight, bias, stride)
+            assert out is not None and out.is_contiguous(memory_format=torch.channels_last), (c, stride)
+            torch.testing.assert_close(out.float(), ref.float(), rtol=2 ** -7, atol=0)
+            assert (out == ref).float().mean() > 0.99  # fp32 accumulation either way: nearly all bit-equal
+    torch.set_num_threads(threads)
+
+
+def test_amx_convs_decline_what_they_do_not_cover():
+    from visrep import native
+
+    cl = torch.channels_last
+    x = torch.rand(2, 9, 84, 84).to(torch.bfloat16)
+    w = torch.rand(32, 9, 3, 3).to(torch.bfloat16)
+    assert native.conv3x3_relu(x, w, None, 2) is None  # NCHW input
+    assert native.conv3x3_relu(x.float().contiguous(memory_format=cl), w, None, 2) is None  # fp32
+    w48 = torch.rand(48, 9, 3, 3).to(torch.bfloat16)
+    assert native.conv3x3_relu(x.contiguous(memory_format=cl), w48, None, 2) is None  # O % 32
+    wide = torch.rand(2, 11, 84, 84).to(torch.bfloat16).contiguous(memory_format=cl)
+    assert native.conv3x3_relu(wide, torch.rand(32, 11, 3, 3).to(torch.bfloat16), None, 2) is None  # 3 * 11 > 32
+    narrow = torch.rand(2, 9, 84, 31).to(torch.bfloat16).contiguous(memory_format=cl)
+    assert native.conv3x3_relu(narrow, w, None, 2) is None  # 15 output columns: less than one tile
+    inner = torch.rand(2, 16, 20, 20).to(torch.bfloat16).contiguous(memory_format=cl)
+    assert native.conv3x3_relu(inner, torch.rand(32, 16, 3, 3).to(torch.bfloat16), None, 1) is None  # C % 32
+    assert native.conv3x3_relu(x.contiguous(memory_format=cl), w, None, 3) is None  # stride 3
+
+
+def test_drq_encoder_on_the_amx_convs_matches_the_onednn_one(monkeypatch):
+    from visrep import native
+
+    if not native.amx_conv_available():
+        pytest.skip("no AMX conv kernels on this CPU / compiler")
+    torch.manual_seed(0)
+    enc = make_conv(ConvConfig(), (9, 84, 84)).to(memory_format=torch.channels_last)
+    x = torch.randint(0, 256, (6, 9, 84, 84), dtype=torch.uint8).contiguous(memory_format=torch.channels_last)
+    calls = []
+    amx = native.conv3x3_relu
+    monkeypatch.setattr(native, "conv3x3_relu", lambda *a: calls.append(a[-1]) or amx(*a))
+    z_amx, g_amx = _run(enc, x)
+    assert calls == [2, 1, 1, 1]  # all four convs, by stride
+    monkeypatch.setattr(native, "conv3x3_relu", lambda *a: None)
+    z_onednn, g_onednn = _run(enc, x)
+    torch.testing.assert_close(z_amx, z_onednn, rtol=1e-2, atol=1e-2)
+    for a, b in zip(g_amx, g_onednn):
+        torch.testing.assert_close(a, b, rtol=2e-2, atol=1e-3 * b.abs().max().item())

@@ -5,7 +5,10 @@ Eager PyTorch writes the conv's output, then reads it back and writes it again f
 oneDNN's post-op applies the ReLU while the conv's output tile is still in registers. The backward
 is the usual one, ``threshold_backward`` on the saved output (on its int16 bits: ``relu_backward``)
 then ``convolution_backward``, so the gradients equal eager's up to bf16 rounding. Used by
-``ConvTrunk`` only where the kernel exists.
+``ConvTrunk`` only where the kernel exists. Where the CPU has AMX, the forward of the DrQ trunk's
+unpadded 3x3 convs runs on visrep's own kernels (``visrep.native``): the stride-2 first conv over at
+most 10 channels (~2x faster than oneDNN's for the stack of 9) and the stride-1 32k -> 32k-channel
+layers (~10-25 % faster); the same values as oneDNN's (tested). The backward stays oneDNN's.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import functools
 
 import torch
 from torch import Tensor, nn
+
+from visrep import native as _native
 
 
 @functools.lru_cache(maxsize=1)
@@ -59,7 +64,11 @@ class _ConvReLU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, stride: list, padding: list,
                 private_grad: bool = False) -> Tensor:
-        out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, padding, stride, [1, 1], 1, "relu", [], "")
+        out = None
+        if list(padding) == [0, 0] and stride[0] == stride[1] and weight.shape[-2:] == (3, 3):
+            out = _native.conv3x3_relu(x, weight, bias, stride[0])  # visrep's AMX kernels, where they apply
+        if out is None:
+            out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, padding, stride, [1, 1], 1, "relu", [], "")
         ctx.save_for_backward(x, weight, out)
         ctx.conv = (stride, padding, bias is not None, private_grad)
         return out
