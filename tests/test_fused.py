@@ -178,3 +178,33 @@ def test_drq_encoder_on_the_amx_convs_matches_the_onednn_one(monkeypatch):
     torch.testing.assert_close(z_amx, z_onednn, rtol=1e-2, atol=1e-2)
     for a, b in zip(g_amx, g_onednn):
         torch.testing.assert_close(a, b, rtol=2e-2, atol=1e-3 * b.abs().max().item())
+
+
+def test_kernels_built_without_openmp_split_the_batch_themselves_and_agree(monkeypatch, tmp_path):
+    from visrep import augment, native
+
+    if native.library() is None:
+        pytest.skip("no C compiler")
+    g = torch.Generator().manual_seed(1)
+    x8 = torch.randint(0, 256, (5, 9, 84, 84), dtype=torch.uint8, generator=g)
+    top, left = torch.randint(-4, 5, (5,), generator=g), torch.randint(-4, 5, (5,), generator=g)
+    weight = (torch.randn(32, 9, 3, 3, generator=g) / 255).to(torch.bfloat16)
+    with_openmp = native.shift_to_bf16_channels_last(x8, top, left)
+    conv_openmp = native.conv3x3_relu(with_openmp, weight, None, 2)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(native, "FLAG_SETS", tuple(f for f in native.FLAG_SETS if "-fopenmp" not in f))
+    native.library.cache_clear()
+    native.amx_conv_available.cache_clear()
+    try:
+        assert native.library() is not None and not native.library().visrep_openmp()
+        threads = torch.get_num_threads()
+        torch.set_num_threads(2)  # two workers of visrep's own pool
+        shifted = native.shift_to_bf16_channels_last(x8, top, left)
+        assert torch.equal(shifted, with_openmp)
+        assert torch.equal(shifted, augment._window(x8, top, left, 84, 84, True).to(torch.bfloat16))
+        if conv_openmp is not None:
+            assert torch.equal(native.conv3x3_relu(shifted, weight, None, 2), conv_openmp)
+        torch.set_num_threads(threads)
+    finally:
+        native.library.cache_clear()
+        native.amx_conv_available.cache_clear()

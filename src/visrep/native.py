@@ -1,12 +1,20 @@
-"""A small C kernel compiled on first use: the DrQ shift of a uint8 batch straight into bf16 NHWC.
+"""Small C kernels compiled on first use: the bf16 agents' input pass and, on AMX, their conv forwards.
 
-The agents' input step (random shift -> channels_last -> bf16) is three memory passes in PyTorch and
-~10 ms per 256x9x84x84 batch on a 2-core CPU; this one pass takes ~3.5 ms. There is no build step at
-install: the first call compiles the source below with the system C compiler (``$CC``, else ``cc`` /
-``gcc``, ~0.2 s) into ``$XDG_CACHE_HOME/visrep`` (default ``~/.cache/visrep``), keyed on the source,
-the compiler and this CPU's flags, written atomically. Without a compiler, or with
-``VISREP_NATIVE=0``, ``library()`` is None and callers keep the PyTorch path, which gives the same
-values bit for bit (tests/test_augment.py).
+1. ``shift_to_bf16_channels_last``: the DrQ shift of a uint8 batch straight into bf16 NHWC. In
+   PyTorch this step (random shift -> channels_last -> bf16) is three memory passes, ~10 ms per
+   256x9x84x84 batch on a 2-core CPU; this one pass takes ~3.5 ms.
+2. ``conv3x3_relu``: relu(conv 3x3) forwards of the DrQ trunk on AMX tiles (the stride-2 first conv
+   over a stack of <= 10 channels, ~2x oneDNN's speed there; the stride-1 32k-channel convs), with
+   oneDNN's values (tests/test_fused.py). Only where the CPU and compiler have AMX-BF16.
+
+There is no build step at install: the first call compiles the source below with the system C
+compiler (``$CC``, else ``cc`` / ``gcc``, ~0.5 s) into ``$XDG_CACHE_HOME/visrep`` (default
+``~/.cache/visrep``), keyed on the source, the compiler, the flags and this CPU's flags, written
+atomically. Built with OpenMP, the kernels run on torch's own OpenMP threads (the library links
+``libgomp.so.1``, which the loader resolves to the copy torch already loaded); without it, on a
+small thread pool of their own. Without a compiler, or with ``VISREP_NATIVE=0``, ``library()`` is
+None and callers keep the PyTorch / oneDNN path, which gives the same values (bit for bit for the
+shift, tests/test_augment.py).
 """
 
 from __future__ import annotations
@@ -295,6 +303,11 @@ int conv3x3s1_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
 }
 """
 
+# tried in order. -fopenmp: the kernels run on torch's OpenMP threads (a pool of threads of our own
+# would compete with them for the cores while they spin-wait); -march=native: the fast one (AMX,
+# AVX-512) and the only one with the AMX kernels. Not every cc has both.
+FLAG_SETS = (("-O3", "-march=native", "-fopenmp"), ("-O3", "-march=native"), ("-O3",))
+
 _pool: tuple[int, int, ThreadPoolExecutor] | None = None  # (pid, workers, pool)
 _pool_lock = threading.Lock()
 
@@ -319,9 +332,7 @@ def _compile(cc: str, target: Path) -> bool:
         source = Path(tmp) / "kernels.c"
         source.write_text(_SOURCE)
         built = Path(tmp) / "kernels.so"
-        # -fopenmp: the kernels run on torch's OpenMP threads (a second pool of threads would compete with
-        # them for the cores while they spin-wait); -march=native: the fast one. Not every cc has both.
-        for flags in (["-O3", "-march=native", "-fopenmp"], ["-O3", "-march=native"], ["-O3"]):
+        for flags in FLAG_SETS:
             result = subprocess.run([cc, *flags, "-shared", "-fPIC", str(source), "-o", str(built)],
                                     capture_output=True, timeout=120)
             if result.returncode == 0:
@@ -353,7 +364,8 @@ def library() -> ctypes.CDLL | None:
     cc = next((path for name in (os.environ.get("CC"), "cc", "gcc") if name and (path := shutil.which(name))), None)
     if cc is None:
         return None
-    key = hashlib.sha256("\0".join((_SOURCE, cc, _cpu_flags(), platform.machine())).encode()).hexdigest()[:16]
+    parts = (_SOURCE, cc, _cpu_flags(), platform.machine(), repr(FLAG_SETS))
+    key = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
     target = _cache_dir() / f"kernels-{key}.so"
     try:
         if not target.exists() and not _compile(cc, target):
@@ -434,7 +446,8 @@ def conv3x3_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int) ->
     The stride-2 kernel's tile rows read each window in place, so up to 5 values past a window (the
     next pixel's first channels) are multiplied by zero weights: a NaN or Inf in its input can also
     reach the neighbouring output pixel, where oneDNN's kernel would leave it finite."""
-    if not amx_conv_available() or x.device.type != "cpu" or x.dtype != torch.bfloat16 or x.ndim != 4:
+    lib = library()
+    if lib is None or not amx_conv_available() or x.device.type != "cpu" or x.dtype != torch.bfloat16 or x.ndim != 4:
         return None
     b, c, h, w = x.shape
     o = weight.shape[0]
@@ -442,9 +455,9 @@ def conv3x3_relu(x: Tensor, weight: Tensor, bias: Tensor | None, stride: int) ->
             or b == 0 or not x.is_contiguous(memory_format=torch.channels_last)):
         return None
     if stride == 2 and 3 * c <= 32 and (w - 3) // 2 + 1 >= 16:
-        fn, ho, wo = library().conv3x3s2_relu_bf16_nhwc, (h - 3) // 2 + 1, (w - 3) // 2 + 1
+        fn, ho, wo = lib.conv3x3s2_relu_bf16_nhwc, (h - 3) // 2 + 1, (w - 3) // 2 + 1
     elif stride == 1 and c % 32 == 0:
-        fn, ho, wo = library().conv3x3s1_relu_bf16_nhwc, h - 2, w - 2
+        fn, ho, wo = lib.conv3x3s1_relu_bf16_nhwc, h - 2, w - 2
     else:
         return None
     weight = weight.contiguous()
