@@ -353,7 +353,7 @@ def status() -> str:
     if lib is None:
         return "not available (no working C compiler: set CC or install gcc): the PyTorch input path"
     amx = "with" if amx_conv_available() else "without"
-    return f"compiled: {lib._name} ({amx} the AMX first-conv kernel)"
+    return f"compiled: {lib._name} ({amx} the AMX conv kernels)"
 
 
 @functools.lru_cache(maxsize=1)
@@ -388,7 +388,7 @@ def library() -> ctypes.CDLL | None:
 
 @functools.lru_cache(maxsize=1)
 def amx_conv_available() -> bool:
-    """The AMX first-conv kernel is compiled in (this CPU has AMX-BF16 and the compiler targets it)
+    """The AMX conv kernels are compiled in (this CPU has AMX-BF16 and the compiler targets it)
     and the OS grants this process the tile state."""
     lib = library()
     return lib is not None and bool(lib.amx_conv_available())
