@@ -114,7 +114,7 @@ def test_amx_convs_give_onednns_values():
     from visrep import native
 
     if not native.amx_conv_available():
-        pytest.skip("no AMX conv kernels on this CPU / compiler")
+        pytest.skip("AMX conv kernels not in use (no AMX, no compiler, or VISREP_NATIVE=0)")
     g = torch.Generator().manual_seed(0)
     threads = torch.get_num_threads()
     cases = [  # (batch, C, H, W, O, bias, stride)
@@ -164,7 +164,7 @@ def test_drq_encoder_on_the_amx_convs_matches_the_onednn_one(monkeypatch):
     from visrep import native
 
     if not native.amx_conv_available():
-        pytest.skip("no AMX conv kernels on this CPU / compiler")
+        pytest.skip("AMX conv kernels not in use (no AMX, no compiler, or VISREP_NATIVE=0)")
     torch.manual_seed(0)
     enc = make_conv(ConvConfig(), (9, 84, 84)).to(memory_format=torch.channels_last)
     x = torch.randint(0, 256, (6, 9, 84, 84), dtype=torch.uint8).contiguous(memory_format=torch.channels_last)
@@ -184,7 +184,7 @@ def test_kernels_built_without_openmp_split_the_batch_themselves_and_agree(monke
     from visrep import augment, native
 
     if native.library() is None:
-        pytest.skip("no C compiler")
+        pytest.skip("compiled kernels not in use (no compiler, or VISREP_NATIVE=0)")
     g = torch.Generator().manual_seed(1)
     x8 = torch.randint(0, 256, (5, 9, 84, 84), dtype=torch.uint8, generator=g)
     top, left = torch.randint(-4, 5, (5,), generator=g), torch.randint(-4, 5, (5,), generator=g)
