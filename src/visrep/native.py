@@ -133,6 +133,24 @@ int amx_conv_available(void) {
 
 #ifdef VISREP_AMX
 typedef struct { uint8_t palette, start_row, reserved[14]; uint16_t colsb[16]; uint8_t rows[16]; } visrep_tilecfg;
+
+/* this thread's tile configuration: tiles 0 .. n-1, each 16 rows x 64 bytes */
+static void visrep_tiles_16x64(int n) {
+    visrep_tilecfg cfg;
+    memset(&cfg, 0, sizeof(cfg));
+    cfg.palette = 1;
+    for (int t = 0; t < n; t++) { cfg.colsb[t] = 64; cfg.rows[t] = 16; }
+    _tile_loadconfig(&cfg);
+}
+
+/* 32 output channels of one pixel: relu(acc + bias) rounded to bf16 (nearest even), lo -> first 16 */
+static inline void visrep_store_relu_bf16(uint16_t *dst, const float *acc_lo, const float *acc_hi,
+                                          __m512 bias_lo, __m512 bias_hi) {
+    const __m512 zero = _mm512_setzero_ps();
+    const __m512 v0 = _mm512_max_ps(_mm512_add_ps(_mm512_load_ps(acc_lo), bias_lo), zero);
+    const __m512 v1 = _mm512_max_ps(_mm512_add_ps(_mm512_load_ps(acc_hi), bias_hi), zero);
+    _mm512_storeu_si512(dst, (__m512i)_mm512_cvtne2ps_pbh(v1, v0));
+}
 #endif
 
 /* x (n, H, W, C) bf16 NHWC, weight (O, C, 3, 3) bf16 contiguous, bias (O) float or NULL, out
@@ -159,11 +177,7 @@ int conv3x3s2_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
 #pragma omp parallel
 #endif
     {
-    visrep_tilecfg cfg;  /* the tile configuration is per thread */
-    memset(&cfg, 0, sizeof(cfg));
-    cfg.palette = 1;
-    for (int t = 0; t < 5; t++) { cfg.colsb[t] = 64; cfg.rows[t] = 16; }  /* C0 C1 A B0 B1: 16 x 64 bytes */
-    _tile_loadconfig(&cfg);
+    visrep_tiles_16x64(5);  /* per thread: C0 C1 A B0 B1 */
     float acc[2][16][16] __attribute__((aligned(64)));
     uint16_t spare[16 * 32] __attribute__((aligned(64)));
     const __m512 zero = _mm512_setzero_ps();
@@ -196,10 +210,8 @@ int conv3x3s2_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
                     const __m512 b0 = bias ? _mm512_loadu_ps(bias + 16 * nt) : zero;
                     const __m512 b1 = bias ? _mm512_loadu_ps(bias + 16 * nt + 16) : zero;
                     for (int r = 0; r < 16; r++) {
-                        const __m512 v0 = _mm512_max_ps(_mm512_add_ps(_mm512_load_ps(acc[0][r]), b0), zero);
-                        const __m512 v1 = _mm512_max_ps(_mm512_add_ps(_mm512_load_ps(acc[1][r]), b1), zero);
-                        _mm512_storeu_si512(out + ((b * Ho + y) * Wo + xs + r) * O + 16 * nt,
-                                            (__m512i)_mm512_cvtne2ps_pbh(v1, v0));
+                        uint16_t *dst = out + ((b * Ho + y) * Wo + xs + r) * O + 16 * nt;
+                        visrep_store_relu_bf16(dst, acc[0][r], acc[1][r], b0, b1);
                     }
                 }
             }
@@ -240,11 +252,7 @@ int conv3x3s1_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
 #pragma omp parallel
 #endif
     {
-    visrep_tilecfg cfg;
-    memset(&cfg, 0, sizeof(cfg));
-    cfg.palette = 1;
-    for (int t = 0; t < 8; t++) { cfg.colsb[t] = 64; cfg.rows[t] = 16; }
-    _tile_loadconfig(&cfg);
+    visrep_tiles_16x64(8);  /* per thread: four C tiles, two A, two B */
     float acc[4][16][16] __attribute__((aligned(64)));
     uint16_t spare[16 * 32] __attribute__((aligned(64)));
     const __m512 zero = _mm512_setzero_ps();
@@ -286,9 +294,8 @@ int conv3x3s1_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
                 if (q >= P) break;
                 if (xx >= Wo) continue;
                 const int m = r / 16, rr = r % 16;
-                const __m512 v0 = _mm512_max_ps(_mm512_add_ps(_mm512_load_ps(acc[2 * m][rr]), b0), zero);
-                const __m512 v1 = _mm512_max_ps(_mm512_add_ps(_mm512_load_ps(acc[2 * m + 1][rr]), b1), zero);
-                _mm512_storeu_si512(out + ((b * Ho + y) * Wo + xx) * O + 16 * nt, (__m512i)_mm512_cvtne2ps_pbh(v1, v0));
+                uint16_t *dst = out + ((b * Ho + y) * Wo + xx) * O + 16 * nt;
+                visrep_store_relu_bf16(dst, acc[2 * m][rr], acc[2 * m + 1][rr], b0, b1);
             }
         }
     }
