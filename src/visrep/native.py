@@ -143,6 +143,12 @@ static void visrep_tiles_16x64(int n) {
     _tile_loadconfig(&cfg);
 }
 
+/* B tiles of 32 (k) x 16 (o) bf16 in the VNNI order the tile product reads: element (k, o) of tile
+   ``tile`` (o counted within its 16) */
+static inline size_t visrep_vnni(int64_t tile, int64_t k, int64_t o) {
+    return (size_t)(tile * 512 + (k / 2) * 32 + (o % 16) * 2 + k % 2);
+}
+
 /* 32 output channels of one pixel: relu(acc + bias) rounded to bf16 (nearest even), lo -> first 16 */
 static inline void visrep_store_relu_bf16(uint16_t *dst, const float *acc_lo, const float *acc_hi,
                                           __m512 bias_lo, __m512 bias_hi) {
@@ -161,17 +167,14 @@ int conv3x3s2_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
 #ifdef VISREP_AMX
     const int64_t Ho = (H - 3) / 2 + 1, Wo = (W - 3) / 2 + 1, NT = O / 16;
     if (H < 3 || W < 3 || 3 * C > 32 || O % 32 || Wo < 16) return -1;
-    /* B tiles in VNNI order: bt[(kh * NT + nt) * 512 + (k / 2) * 32 + (o % 16) * 2 + k % 2], k = kw * C + c */
+    /* B tiles: one per (kernel row kh, 16 outputs), k = kw * C + c; k >= 3C stays zero */
     uint16_t *bt = calloc((size_t)(3 * NT * 512), sizeof(uint16_t));
     if (bt == NULL) return -1;
     for (int kh = 0; kh < 3; kh++)
         for (int64_t o = 0; o < O; o++)
             for (int kw = 0; kw < 3; kw++)
-                for (int64_t c = 0; c < C; c++) {
-                    const int64_t k = kw * C + c;
-                    bt[(kh * NT + o / 16) * 512 + (k / 2) * 32 + (o % 16) * 2 + k % 2] =
-                        weight[((o * C + c) * 3 + kh) * 3 + kw];
-                }
+                for (int64_t c = 0; c < C; c++)
+                    bt[visrep_vnni(kh * NT + o / 16, kw * C + c, o)] = weight[((o * C + c) * 3 + kh) * 3 + kw];
     const int64_t rstride = 4 * C;  /* bytes between neighbouring output pixels' windows */
 #ifdef _OPENMP
 #pragma omp parallel
@@ -241,11 +244,11 @@ int conv3x3s1_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
     const int64_t P = (Ho - 1) * W + Wo, steps = (P + 31) / 32;
     uint16_t *bt = calloc((size_t)(9 * KT * NT * 512), sizeof(uint16_t));
     if (bt == NULL) return -1;
-    for (int t = 0; t < 9; t++)
+    for (int t = 0; t < 9; t++)  /* B tiles: one per (tap, 32 input channels, 16 outputs) */
         for (int64_t kt = 0; kt < KT; kt++)
             for (int64_t o = 0; o < O; o++)
                 for (int k = 0; k < 32; k++)
-                    bt[((t * KT + kt) * NT + o / 16) * 512 + (k / 2) * 32 + (o % 16) * 2 + k % 2] =
+                    bt[visrep_vnni((t * KT + kt) * NT + o / 16, k, o)] =
                         weight[((o * C + kt * 32 + k) * 3 + t / 3) * 3 + t % 3];
     const int64_t rs = 2 * C;  /* bytes between consecutive pixels */
 #ifdef _OPENMP
@@ -289,13 +292,13 @@ int conv3x3s1_relu_bf16_nhwc(const uint16_t *x, const uint16_t *weight, const fl
             _tile_stored(2, acc[2], 64); _tile_stored(3, acc[3], 64);
             const __m512 b0 = bias ? _mm512_loadu_ps(bias + 16 * nt) : zero;
             const __m512 b1 = bias ? _mm512_loadu_ps(bias + 16 * nt + 16) : zero;
-            for (int r = 0; r < 32; r++) {
-                const int64_t q = q0 + r, y = q / W, xx = q % W;
-                if (q >= P) break;
-                if (xx >= Wo) continue;
-                const int m = r / 16, rr = r % 16;
-                uint16_t *dst = out + ((b * Ho + y) * Wo + xx) * O + 16 * nt;
-                visrep_store_relu_bf16(dst, acc[2 * m][rr], acc[2 * m + 1][rr], b0, b1);
+            int64_t y = q0 / W, xx = q0 % W;  /* (y, x) of q = q0 + r, walked without a division per row */
+            for (int r = 0; r < 32 && q0 + r < P; r++) {
+                if (xx < Wo) {
+                    uint16_t *dst = out + ((b * Ho + y) * Wo + xx) * O + 16 * nt;
+                    visrep_store_relu_bf16(dst, acc[2 * (r / 16)][r % 16], acc[2 * (r / 16) + 1][r % 16], b0, b1);
+                }
+                if (++xx == W) { xx = 0; y++; }
             }
         }
     }

@@ -64,9 +64,9 @@ class _ConvReLU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, stride: list, padding: list,
                 private_grad: bool = False) -> Tensor:
-        out = None
-        if list(padding) == [0, 0] and stride[0] == stride[1] and weight.shape[-2:] == (3, 3):
-            out = _native.conv3x3_relu(x, weight, bias, stride[0])  # visrep's AMX kernels, where they apply
+        out = None  # visrep's AMX kernels where they apply (they check the shapes), else oneDNN's
+        if list(padding) == [0, 0] and stride[0] == stride[1]:
+            out = _native.conv3x3_relu(x, weight, bias, stride[0])
         if out is None:
             out = torch.ops.mkldnn._convolution_pointwise(x, weight, bias, padding, stride, [1, 1], 1, "relu", [], "")
         ctx.save_for_backward(x, weight, out)
