@@ -14,11 +14,9 @@ from typing import Any
 
 import torch
 
+from visrep.errors import CheckpointError  # noqa: F401 - re-exported
+
 _PATTERN = re.compile(r"step_(\d+)\.pt$")
-
-
-class CheckpointError(RuntimeError):
-    pass
 
 
 def checkpoint_dir(run_dir: Path) -> Path:

@@ -10,7 +10,6 @@ Runtime facts (observation shape, action space) are never written back into a co
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import types
 import typing
 from dataclasses import dataclass
@@ -21,15 +20,7 @@ from typing import Any, Literal
 import yaml
 
 from visrep import registry
-
-
-class ConfigError(ValueError):
-    """A bad preset, key or value. Its message is one line that names the cause and the fix."""
-
-
-def close_match_hint(word: str, choices: typing.Iterable[str]) -> str:
-    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
-    return f" (did you mean '{match[0]}'?)" if match else ""
+from visrep.errors import ConfigError, close_match_hint  # noqa: F401 - re-exported
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from visrep.errors import ConfigError, close_match_hint
+
 # section -> name -> (config class, factory). A section's `name` key picks its row.
 TABLES: dict[str, dict[str, tuple[str, str]]] = {
     "env": {
@@ -59,8 +61,6 @@ def factory(section: str, name: str) -> Any:
 def _row(section: str, name: str) -> tuple[str, str]:
     table = TABLES[section]
     if name not in table:
-        from visrep.config import ConfigError, close_match_hint
-
         hint = close_match_hint(name, table)
         raise ConfigError(f"unknown {section} '{name}'{hint}; choose one of: {', '.join(sorted(table))}")
     return table[name]

@@ -1,0 +1,53 @@
+"""The error types every room may raise, and the helpers that word them; imports nothing of visrep.
+
+Each is a user error the CLI prints as one line naming the cause and the fix (``cli.main``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import typing
+from pathlib import Path
+
+
+class ConfigError(ValueError):
+    """A bad preset, key or value. Its message is one line that names the cause and the fix."""
+
+
+class CheckpointError(RuntimeError):
+    """A missing, damaged or foreign checkpoint."""
+
+
+class NonFiniteLoss(FloatingPointError):
+    """A loss became NaN / inf (a user error: the CLI prints it as one line)."""
+
+
+def close_match_hint(word: str, choices: typing.Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``choices``, or ``""``."""
+    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+def check_finite(value: float, name: str, where: str = "", run_dir: Path | str | None = None) -> None:
+    """Raise ``NonFiniteLoss`` when ``value`` is NaN / inf, naming the loss, where, and the fix.
+
+    The one non-finite-loss guard: agents call it on a loss tensor's value before ``backward`` (so no
+    non-finite gradient reaches the weights), loops call it on every ``*loss*`` metric after an update
+    (so the newest checkpoint on disk is always from before the divergence).
+    """
+    if math.isfinite(value):
+        return
+    at = f" at {where}" if where else ""
+    kept = (f"the last good checkpoint in {Path(run_dir) / 'checkpoints'} is kept; resume it"
+            if run_dir is not None else "retry")
+    raise NonFiniteLoss(
+        f"{name} = {value}{at}: training diverged; {kept} with a lower learning rate, precision=fp32 "
+        f"or gradient clipping (agent.grad_clip for SAC, agent.max_grad_norm for PPO)")
+
+
+def check_losses(metrics: dict[str, float], where: str, run_dir: Path | str | None = None) -> None:
+    """``check_finite`` on every metric whose name contains ``loss``."""
+    for key, value in metrics.items():
+        if "loss" in key:
+            check_finite(float(value), key, where, run_dir)
