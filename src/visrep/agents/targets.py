@@ -3,19 +3,9 @@
 from __future__ import annotations
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
-
-@torch.no_grad()
-def soft_update_(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """target <- (1 - tau) * target + tau * source, parameters only (buffers are copied).
-
-    One multi-tensor lerp over all parameters (the kernel the optimizers use), not one op per tensor."""
-    pairs = list(zip(target.parameters(), source.parameters(), strict=True))
-    if pairs:
-        torch._foreach_lerp_([t for t, _ in pairs], [s for _, s in pairs], tau)
-    for t, s in zip(target.buffers(), source.buffers(), strict=True):
-        t.copy_(s)
+from visrep.ops import soft_update_  # noqa: F401 - re-exported: the one EMA (tau = weight of the source)
 
 
 def td_target(reward: Tensor, discount: Tensor, next_value: Tensor) -> Tensor:
