@@ -1,6 +1,7 @@
 """SAC / DrQ / DrQ-v2: finite updates, gradient isolation, target nets move by tau only."""
 
 import copy
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 import torch
 
 from visrep.agents.drqv2 import DrQv2, DrQv2Config, scheduled_std
-from visrep.agents.sac import SAC, SACConfig
+from visrep.agents.sac import SAC, SACConfig, agent_augment
 from visrep.encoders.conv import ConvConfig, make_conv
 from visrep.encoders.identity import IdentityConfig, make_identity
 from visrep.types import Batch
@@ -80,12 +81,19 @@ def test_sac_targets_move_by_tau_only():
         assert torch.equal(v, snapshot[k])
 
 
-def test_frozen_encoder_does_not_move():
+def test_frozen_encoder_does_not_move_and_its_target_moves_toward_it():
     encoder = small_encoder().requires_grad_(False)
-    agent = SAC(SACConfig(batch_size=8, hidden_dim=32), encoder, OBS, SPACE, torch.device("cpu"))
+    agent = SAC(SACConfig(batch_size=8, hidden_dim=32, encoder_tau=0.3), encoder, OBS, SPACE, torch.device("cpu"))
+    with torch.no_grad():  # a target that differs from the encoder: a reversed EMA would now move the encoder
+        for p in agent.encoder_target.parameters():
+            p.add_(torch.randn_like(p))
     before = copy.deepcopy(encoder.state_dict())
-    agent.update(pixel_batch(), step=2)
+    params = lambda module: {name: p.detach().clone() for name, p in module.named_parameters()}  # noqa: E731
+    old_encoder, old_target = params(encoder), params(agent.encoder_target)
+    agent.update(pixel_batch(), step=2)  # step % 2 == 0: targets update
     assert all(torch.equal(before[k], v) for k, v in encoder.state_dict().items())
+    for name, p in agent.encoder_target.named_parameters():
+        torch.testing.assert_close(p, 0.7 * old_target[name] + 0.3 * old_encoder[name])
 
 
 def test_sac_bf16_channels_last_update_is_finite():
@@ -95,6 +103,72 @@ def test_sac_bf16_channels_last_update_is_finite():
     assert all(np.isfinite(v) for v in metrics.values())
     action = agent.act(np.zeros(OBS, np.uint8), 0, eval_mode=True)
     assert action.shape == (2,) and action.dtype == np.float32
+
+
+def test_sac_bf16_losses_track_fp32_on_the_same_weights_and_batch():
+    torch.manual_seed(0)
+    fp32 = sac(augment="shift")
+    cfg = SACConfig(batch_size=8, hidden_dim=32, augment="shift")
+    bf16 = SAC(cfg, small_encoder(), OBS, SPACE, torch.device("cpu"), precision="bf16", channels_last=True)
+    bf16.load_state_dict(fp32.state_dict())
+    batch, runs = pixel_batch(), {}
+    bf16.act(np.zeros(OBS, np.uint8), 0, eval_mode=True)  # the kernel probe's draws happen here (see below)
+    for name, agent in (("fp32", fp32), ("bf16", bf16)):
+        torch.manual_seed(1)  # the same shifts and the same policy noise
+        runs[name] = agent.update(batch, step=2)
+    for key in ("critic/loss", "critic/target_q", "actor/loss", "alpha/loss"):
+        # bf16 keeps 8 mantissa bits (relative step 2**-8 = 0.4 %); measured gaps here are <= 0.3 %
+        assert abs(runs["bf16"][key] - runs["fp32"][key]) <= 0.02 * abs(runs["fp32"][key]) + 0.005, (
+            key, runs["bf16"][key], runs["fp32"][key])
+
+
+def _forget_kernel_probes() -> None:
+    """Clear the cached "is the fused bf16 kernel usable" probe, wherever the module lives now."""
+    for module in list(sys.modules.values()):
+        probe = getattr(module, "fused_available", None)
+        if hasattr(probe, "cache_clear"):
+            probe.cache_clear()
+
+
+@pytest.mark.xfail(strict=True, reason="fused_available() probes with torch.randn on the global RNG: a "
+                   "process's first bf16 update draws other noise (fix: a local torch.Generator)")
+def test_first_bf16_update_of_a_process_draws_what_any_other_would():
+    torch.manual_seed(0)
+    cfg = SACConfig(batch_size=8, hidden_dim=32, augment="shift")
+    first = SAC(cfg, small_encoder(), OBS, SPACE, torch.device("cpu"), precision="bf16", channels_last=True)
+    second = copy.deepcopy(first)
+    batch = pixel_batch()
+    _forget_kernel_probes()  # as in a fresh process, e.g. a resumed run
+    torch.manual_seed(1)
+    a = first.update(batch, step=2)
+    torch.manual_seed(1)
+    b = second.update(batch, step=2)
+    assert a == b
+
+
+def test_drq_target_averages_k_views_and_loss_averages_m_views():
+    """DrQ Eq. 3 (K) and Eq. 4 (M), recomputed by hand from the same seeded shifts and noise."""
+    k, m = 2, 3
+    agent = sac(augment="shift", k_target=k, m_q=m, init_temperature=0.5)  # alpha large enough to matter
+    hand, batch, size = copy.deepcopy(agent), pixel_batch(), 8
+    aug = agent_augment("shift", agent.cfg.augment_pad)
+    torch.manual_seed(5)
+    metrics = agent.update(batch, step=1)  # odd step: critic only
+    torch.manual_seed(5)  # the update's draws, in its order: next-obs shifts, policy noise, obs shifts
+    with torch.no_grad():
+        next_views = aug(batch.next_obs.repeat(k, 1, 1, 1))  # (K*B, C, H, W): view j is rows j*B .. j*B+B-1
+        next_action, next_log_prob, _ = hand.actor.sample(hand.encoder.encode_trunk(next_views))
+        tq1, tq2 = hand.critic_target(hand.encoder_target(next_views), next_action)
+        next_v = torch.min(tq1, tq2) - hand.log_alpha.exp() * next_log_prob
+        targets = [batch.reward + batch.discount * next_v[j * size:(j + 1) * size] for j in range(k)]
+        target = sum(targets) / k
+        obs_views = aug(batch.obs.repeat(m, 1, 1, 1))
+        q1, q2 = hand.critic(hand.encoder(obs_views), batch.action.repeat(m, 1))
+        loss = sum(((q1[rows] - target) ** 2 + (q2[rows] - target) ** 2).mean()
+                   for rows in (slice(j * size, (j + 1) * size) for j in range(m))) / m
+    assert not torch.allclose(targets[0], targets[1], atol=1e-3)  # the K views really differ
+    assert metrics["critic/target_q"] == pytest.approx(target.mean().item(), rel=1e-4, abs=1e-5)
+    assert metrics["critic/loss"] == pytest.approx(loss.item(), rel=1e-4, abs=1e-6)
 
 
 def test_sac_eval_action_is_deterministic_and_bounded():
@@ -123,21 +197,48 @@ def test_sac_nan_loss_is_a_clear_error():
         agent.update(batch, step=1)
 
 
-def test_drqv2_update_and_isolation():
+def test_drqv2_update_and_targets():
     agent = drqv2()
     old_target = copy.deepcopy(agent.critic_target.state_dict())
     metrics = agent.update(pixel_batch(), step=10)
     assert all(np.isfinite(v) for v in metrics.values())
     for name, p in agent.critic.named_parameters():
         torch.testing.assert_close(agent.critic_target.state_dict()[name], 0.99 * old_target[name] + 0.01 * p.detach())
-    # the actor step alone must not leave gradients on the encoder
-    batch = pixel_batch()
-    h = agent._trunk(batch.obs).detach()
-    for p in agent.encoder.parameters():
-        p.grad = None
-    loss = -agent._q(agent.critic, agent.encoder.head, h, agent.actor(h))[0].mean()
-    loss.backward()
-    assert all(p.grad is None for p in agent.encoder.trunk.parameters())
+
+
+def record_gradient_phases(agent) -> dict[str, dict[str, set]]:
+    """Hooks that record, per optimizer phase of a real ``update``, which parts received a gradient.
+
+    A phase starts when that optimizer zeroes its gradients (each step does, before its backward);
+    every parameter hook then files its part under the running phase."""
+    phases: dict[str, dict[str, set]] = {"critic": {}, "actor": {}}
+    running = [None]
+    for phase, opt in (("critic", agent.critic_opt), ("actor", agent.actor_opt)):
+        zero_grad = opt.zero_grad
+
+        def start(*args, _phase=phase, _zero_grad=zero_grad, **kwargs):
+            running[0] = _phase
+            return _zero_grad(*args, **kwargs)
+
+        opt.zero_grad = start
+    parts = {"trunk": agent.encoder.trunk, "head": agent.encoder.head, "critic": agent.critic, "actor": agent.actor}
+    for part, module in parts.items():
+        for name, p in module.named_parameters():
+            p.register_hook(lambda grad, _part=part, _name=name: phases[running[0]].setdefault(_part, set()).add(_name))
+    return phases
+
+
+def test_drqv2_real_update_isolates_the_actor_from_encoder_and_critic():
+    agent = drqv2()
+    phases = record_gradient_phases(agent)
+    agent.update(pixel_batch(), step=10)
+    counts = {part: len(list(module.named_parameters())) for part, module in
+              (("trunk", agent.encoder.trunk), ("head", agent.encoder.head), ("critic", agent.critic))}
+    # the critic loss trains every trunk, head and critic weight, and no actor weight
+    assert {part: len(names) for part, names in phases["critic"].items()} == counts, phases["critic"]
+    # the actor loss reaches the actor only: no trunk, no encoder.head, no critic gradient
+    assert set(phases["actor"]) == {"actor"}, phases["actor"]
+    assert len(phases["actor"]["actor"]) == len(list(agent.actor.parameters()))
 
 
 def test_drqv2_std_schedule():
