@@ -18,7 +18,8 @@ from joint_helpers import (
     update_checking_actor,
 )
 from visrep.objectives.curl import CURLConfig, make_curl
-from visrep.objectives.joint_functional import curl_logits, infonce
+from visrep.objectives.functional import info_nce
+from visrep.objectives.joint_functional import curl_logits
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -32,14 +33,14 @@ def test_infonce_by_hand():
     assert torch.allclose(logits, torch.tensor([[0.0, -1.0], [0.0, 0.0]]))
     row0 = -0.0 + math.log(math.exp(0.0) + math.exp(-1.0))
     row1 = -0.0 + math.log(2.0)
-    assert infonce(logits).item() == pytest.approx((row0 + row1) / 2)
+    assert info_nce(logits, subtract_log_k=False).item() == pytest.approx((row0 + row1) / 2)
 
 
 def test_row_max_subtraction_changes_nothing_but_stability():
     z_a, z_k, w = torch.randn(5, 3) * 30, torch.randn(5, 3) * 30, torch.randn(3, 3)
     raw = z_a @ w @ z_k.T
     reference = torch.nn.functional.cross_entropy(raw.double(), torch.arange(5))
-    assert infonce(curl_logits(z_a, z_k, w)).item() == pytest.approx(reference.item(), rel=1e-4)
+    assert info_nce(curl_logits(z_a, z_k, w), subtract_log_k=False).item() == pytest.approx(reference.item(), rel=1e-4)
     assert (curl_logits(z_a, z_k, w).max(dim=1).values == 0).all()
 
 

@@ -58,9 +58,10 @@ def _eq1(scores: torch.Tensor) -> float:
 def test_info_nce_matches_eq1_and_bounds():
     a = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
     scores = Fn.dot_scores(a, a)
-    assert Fn.info_nce(scores).item() == pytest.approx(_eq1(scores))
-    assert Fn.info_nce(torch.zeros(4, 4)).item() == pytest.approx(0.0)  # uninformative: MI bound 0
-    assert Fn.info_nce(torch.eye(4) * 50).item() == pytest.approx(
+    assert Fn.info_nce(scores, subtract_log_k=True).item() == pytest.approx(_eq1(scores))
+    uninformative = Fn.info_nce(torch.zeros(4, 4), subtract_log_k=True).item()
+    assert uninformative == pytest.approx(0.0)  # uninformative: MI bound 0
+    assert Fn.info_nce(torch.eye(4) * 50, subtract_log_k=True).item() == pytest.approx(
         -math.log(4), abs=1e-6
     )  # bound log K
 

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from visrep.config import ConfigError, close_match_hint
+from visrep.views import color_jitter, gaussian_blur, grayscale, horizontal_flip, inception_crop, solarize
 from visrep.native import shift_to_bf16_channels_last
 
 
@@ -278,7 +279,16 @@ AUGMENTATIONS: dict[str, Callable[..., Tensor]] = {
     "translate": translate,
     "conv": random_conv,
     "overlay": overlay,
+    # views for self-supervised objectives (visrep.views, docs/methods/views.md)
+    "flip": horizontal_flip,
+    "grayscale": grayscale,
+    "color_jitter": color_jitter,
+    "gaussian_blur": gaussian_blur,
+    "solarize": solarize,
+    "inception_crop": inception_crop,
 }
+# the augmentations that keep (B, C, H, W): what an RL agent and CURL may name
+SHAPE_KEEPING = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
 
 
 def get(name: str, **kwargs) -> Callable[[Tensor], Tensor]:
@@ -298,3 +308,26 @@ def get(name: str, **kwargs) -> Callable[[Tensor], Tensor]:
         params = ", ".join(p for p in signature.parameters if p != "x")
         raise ConfigError(f"augmentation '{name}': {err}; its parameters: {params}") from None
     return functools.partial(fn, **kwargs) if kwargs else fn
+
+
+def build(name: str, pad: int = 4, channels_last: bool = False, dtype: torch.dtype | None = None,
+          **options) -> Callable[..., Tensor]:
+    """The one augmentation builder: agents' and objectives' augmentations, ``fn(x, generator=None)``.
+
+    shift: DrQ's pad-and-crop by ``pad`` pixels, written in the layout (``channels_last``) and dtype
+    (``dtype``, e.g. bf16) the encoder reads; resized_crop: RAD's crop of at least H - 2 * pad pixels,
+    resized back (its size follows the input); any other name: ``get(name, **options)`` (a view
+    augmentation of ``visrep.views`` included). Unknown names and bad options raise ``ConfigError``.
+    """
+    if name == "shift":
+        return get("shift", pad=pad, channels_last=channels_last, dtype=dtype, **options)
+    if name == "resized_crop":
+        if options:
+            raise ConfigError(f"augmentation 'resized_crop' takes its size from pad={pad}, not from "
+                              f"{', '.join(options)}; name inception_crop for other crops")
+
+        def rad_crop(x: Tensor, generator: torch.Generator | None = None) -> Tensor:
+            return random_resized_crop(x, min_size=x.shape[-1] - 2 * pad, generator=generator)
+
+        return rad_crop
+    return get(name, **options)

@@ -1,9 +1,10 @@
 """CURL: contrastive representations for RL (docs/methods/curl.md; Srinivas et al. 2020, Sec. 4).
 
-Anchor = the critic's z of its own augmented view (reused, one encoder pass); positive = a momentum
-key encoder (EMA of the encoder, tau_curl, never trained by gradient) on a second, independent
-augmentation of ``batch.obs``; bilinear logits z_a^T W z_k, InfoNCE with positives on the diagonal.
-The encoder gets the loss's gradient through the agent's critic optimizer; W has its own optimizer.
+Anchor = the critic's z of its own augmented view (reused, one encoder pass; without it the objective
+builds an anchor view itself); positive = a momentum key encoder (EMA of the encoder, tau_curl, never
+trained by gradient) on a second view of the raw ``batch.obs`` the objective builds (``augment.build``);
+bilinear logits z_a^T W z_k, InfoNCE with positives on the diagonal. The encoder gets the loss's
+gradient through the agent's critic optimizer; W has its own optimizer.
 """
 
 from __future__ import annotations
@@ -16,10 +17,10 @@ from torch import Tensor, nn
 
 from visrep import augment
 from visrep.objectives.base import Objective
-from visrep.objectives.joint_functional import curl_logits, infonce
+from visrep.objectives.functional import info_nce
+from visrep.objectives.joint_functional import curl_logits
+from visrep.ops import soft_update_
 from visrep.types import Batch
-
-SHAPE_KEEPING = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
 
 
 @dataclass(frozen=True)
@@ -35,30 +36,10 @@ class CURLConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.tau <= 1.0:
             raise ValueError(f"objective.tau={self.tau} must be in (0, 1]")
-        if self.augment not in SHAPE_KEEPING:
+        if self.augment not in augment.SHAPE_KEEPING:
             raise ValueError(
-                f"objective.augment={self.augment!r}; choose one of: {', '.join(SHAPE_KEEPING)}"
+                f"objective.augment={self.augment!r}; choose one of: {', '.join(augment.SHAPE_KEEPING)}"
             )
-
-
-def augmentation(name: str, pad: int):
-    """A shape-keeping augmentation, built as the agent builds its own: shift by ``pad`` (DrQ),
-    resized_crop of at least H - 2 * pad pixels (RAD crop), or ``augment.get(name)``."""
-    if name == "shift":
-        return augment.get("shift", pad=pad)
-    if name == "resized_crop":
-        return lambda x: augment.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
-    return augment.get(name)
-
-
-@torch.no_grad()
-def ema_(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """target <- (1 - tau) target + tau source for parameters; buffers copied (objectives do not
-    import agents, so this mirrors ``agents.targets.soft_update_``)."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        t.lerp_(s, tau)
-    for t, s in zip(target.buffers(), source.buffers(), strict=True):
-        t.copy_(s)
 
 
 class CURL(Objective):
@@ -70,19 +51,24 @@ class CURL(Objective):
         # a copy, not a view: the key encoder moves only by after_update's EMA, never by gradient
         self.key_encoder = copy.deepcopy(encoder).requires_grad_(False)
         self.weight = nn.Parameter(torch.rand(encoder.repr_dim, encoder.repr_dim))  # CURL's W init
-        self.aug = augmentation(cfg.augment, cfg.augment_pad)
+        self.aug = augment.build(cfg.augment, pad=cfg.augment_pad)  # the same builder as the agents'
+
+    def view(self, obs: Tensor) -> Tensor:
+        """One augmented view of the raw batch ``obs`` (B, C, H, W); each call draws afresh."""
+        return self.aug(obs)
 
     def loss(
         self, encoder: nn.Module, batch: Batch, z: Tensor | None = None
     ) -> tuple[Tensor, dict[str, float]]:
-        """z: (B, D) the critic's encoder(aug(obs)) with grad (computed on a fresh view if None)."""
+        """Anchor z: (B, D) the critic's encoder(aug(obs)) with grad, or, if None, the encoder on an
+        anchor view built here; the positive is a second view, built here, through the key encoder."""
         if z is None:
-            z = encoder(self.aug(batch.obs))
+            z = encoder(self.view(batch.obs))
         with torch.no_grad():
-            z_positive = self.key_encoder(self.aug(batch.obs)).float()
+            z_positive = self.key_encoder(self.view(batch.obs)).float()
         with torch.autocast(z.device.type, enabled=False):  # logits in fp32 even under bf16 autocast
             logits = curl_logits(z.float(), z_positive, self.weight)
-        loss = infonce(logits)
+        loss = info_nce(logits, subtract_log_k=False)  # CURL's loss: the plain cross-entropy
         accuracy = (
             (logits.argmax(dim=1) == torch.arange(len(logits), device=logits.device)).float().mean()
         )
@@ -90,7 +76,7 @@ class CURL(Objective):
 
     def after_update(self, encoder: nn.Module) -> None:
         """key <- (1 - tau) key + tau encoder (CURL / MoCo momentum update)."""
-        ema_(self.key_encoder, encoder, self.cfg.tau)
+        soft_update_(self.key_encoder, encoder, self.cfg.tau)
 
     @torch.no_grad()
     def sync_targets(self, encoder: nn.Module) -> None:

@@ -55,22 +55,23 @@ def linear_anneal(progress: float, warmup: float, final: float) -> float:
 
 
 # ---------------------------------------------------------------- contrastive
-def info_nce(scores: Tensor) -> Tensor:
-    """InfoNCE of the decoupling study, Eq. 1, with positives on the diagonal.
+def info_nce(scores: Tensor, *, subtract_log_k: bool) -> Tensor:
+    """InfoNCE with positives on the diagonal (Oord et al. 2018): the one InfoNCE of visrep.
 
-    scores: (..., K, K), scores[..., i, j] = f(z_i, z'_j); row i's positive is column i and the
-    other
-    K - 1 columns are its negatives. Returns the scalar
-    -mean_i log( exp(s_ii) / ((1/K) sum_j exp(s_ij)) ) = cross-entropy - log K, averaged over
-    leading
-    axes; -loss is the InfoNCE lower bound on the mutual information (<= log K).
+    scores: (..., K, K), scores[..., i, j] = f(z_i, z'_j); row i's positive is column i and the other
+    K - 1 columns are its negatives. Returns the scalar cross-entropy of each row against its own
+    index, mean_i [ -s_ii + log sum_j exp(s_ij) ], averaged over leading axes;
+    ``subtract_log_k=True`` subtracts log K: the decoupling study's Eq. 1,
+    -mean_i log( exp(s_ii) / ((1/K) sum_j exp(s_ij)) ), 0 for uninformative scores, and -loss is the
+    lower bound on the mutual information (<= log K). ST-DIM / InfoMax-Action use the Eq. 1 form,
+    CURL the plain cross-entropy (its logged loss is CURL's); the gradients are the same.
     """
     k = scores.shape[-1]
-    assert scores.shape[-2] == k, (
-        f"info_nce needs square (..., K, K) scores, got {tuple(scores.shape)}"
-    )
-    log_softmax = scores - torch.logsumexp(scores, dim=-1, keepdim=True)
-    return -(torch.diagonal(log_softmax, dim1=-2, dim2=-1)).mean() - math.log(k)
+    assert scores.shape[-2] == k, f"info_nce needs square (..., K, K) scores, got {tuple(scores.shape)}"
+    rows = scores.reshape(-1, k)  # every leading slice has K rows: the row mean is the slice mean
+    targets = torch.arange(k, device=scores.device).repeat(rows.shape[0] // k)
+    loss = F.cross_entropy(rows, targets)
+    return loss - math.log(k) if subtract_log_k else loss
 
 
 def dot_scores(anchor: Tensor, positive: Tensor) -> Tensor:
@@ -86,7 +87,7 @@ def global_local_info_nce(global_z: Tensor, local: Tensor) -> Tensor:
     Returns a scalar: ``info_nce`` averaged over the L locations.
     """
     scores = torch.einsum("id,jld->lij", global_z, local)  # (L, B, B)
-    return info_nce(scores)
+    return info_nce(scores, subtract_log_k=True)
 
 
 def local_local_info_nce(local_a: Tensor, local_b: Tensor) -> Tensor:
@@ -96,7 +97,7 @@ def local_local_info_nce(local_a: Tensor, local_b: Tensor) -> Tensor:
     local_a: (B, L, D) projected locals of frame t; local_b: (B, L, D) locals of frame t+1 ->
     scalar."""
     scores = torch.einsum("ild,jld->lij", local_a, local_b)  # (L, B, B)
-    return info_nce(scores)
+    return info_nce(scores, subtract_log_k=True)
 
 
 def flatten_locations(feature_map: Tensor) -> Tensor:

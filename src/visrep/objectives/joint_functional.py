@@ -57,15 +57,6 @@ def curl_logits(z_anchor: Tensor, z_positive: Tensor, weight: Tensor) -> Tensor:
     return logits - logits.max(dim=1, keepdim=True).values
 
 
-def infonce(logits: Tensor) -> Tensor:
-    """InfoNCE with positives on the diagonal: cross-entropy of each row against its own index.
-
-    logits: (B, B). Returns a scalar: mean_i [ -logits[i, i] + log sum_j exp(logits[i, j]) ].
-    """
-    targets = torch.arange(logits.shape[0], device=logits.device)
-    return F.cross_entropy(logits, targets)
-
-
 def latest_frame(obs: Tensor, frame_channels: int) -> Tensor:
     """The newest frame of a stack (oldest first): (B, S*c, H, W) -> (B, c, H, W)."""
     assert obs.shape[1] % frame_channels == 0, (

@@ -69,7 +69,7 @@ class InfoMax(Objective):
             next_z = encoder(batch.next_obs).float()
             image = self.image_critic(torch.cat([z.float(), next_z], dim=-1))
             act = Fn.info_nce(
-                Fn.dot_scores(image, self.action_critic(self._action_input(batch.action)))
+                Fn.dot_scores(image, self.action_critic(self._action_input(batch.action))), subtract_log_k=True
             )
             loss = loss + self.cfg.action_weight * act
             metrics["infomax/action"] = act.item()

@@ -1,13 +1,16 @@
 """``visrep pretrain PRESET [key=value ...]``: train an encoder with an objective on a frame
 dataset.
 
-Generic over encoders and objectives (docs/methods/decoupled.md): the encoder gets its own Adam
-(``pretrain.lr``), the objective steps its heads with ``make_optimizer``. Batches are stacks of
+Generic over encoders and objectives (docs/methods/decoupled.md): the encoder gets its own optimizer
+(``pretrain.optimizer`` adam | adamw, ``pretrain.lr``, ``pretrain.weight_decay``), the objective steps
+its heads with ``make_optimizer``; ``pretrain.schedule`` (constant | cosine, after
+``pretrain.warmup_epochs`` of linear warm-up) scales every optimizer's learning rate; each iteration
+is one ``objectives.step.objective_step`` on the raw batch (the objective builds its views). Batches are stacks of
 ``pretrain.stack`` frames spaced ``pretrain.spacing`` apart and their successors ``pretrain.offset``
 frames later. Writes into a run dir: ``encoder.safetensors`` (for ``encoder.checkpoint=``),
 ``train.csv`` (per-epoch means), ``loss.png``, ``reconstructions.png`` (objectives that
 reconstruct), ``pretrain.json`` (summary); ``runs/<run_name>/latest`` points at the newest run.
-Checkpoints (encoder, objective, optimizers, RNGs, iteration) every ``pretrain.checkpoint_every_epochs``
+Checkpoints (encoder, objective, optimizers, schedules, RNGs, iteration) every ``pretrain.checkpoint_every_epochs``
 epochs, at the end and on SIGINT / SIGTERM; ``visrep pretrain --resume RUN_DIR [pretrain.epochs=N]``
 continues (or extends) a run, identically to an uninterrupted one from an epoch-boundary checkpoint."""
 
@@ -17,7 +20,7 @@ import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 
 @dataclass(frozen=True)
@@ -25,7 +28,12 @@ class PretrainConfig:
     dataset: str = ""  # a `visrep collect` .npz (or the run dir holding dataset.npz)
     epochs: float = 10.0  # passes over the dataset's anchors (study: VAE 2000, InfoMax 5000)
     batch_size: int = 64
-    lr: float = 3e-4  # encoder Adam
+    lr: float = 3e-4  # encoder optimizer
+    optimizer: Literal["adam", "adamw"] = "adam"  # the encoder's; adamw: decoupled weight decay
+    weight_decay: float = 0.0  # encoder only (adam: L2 in the gradient; adamw: decoupled)
+    schedule: Literal["constant", "cosine"] = "constant"  # scales every optimizer's lr, per iteration
+    warmup_epochs: float = 0.0  # linear warm-up of the lr over these epochs, then the schedule
+    grad_clip: float = 0.0  # > 0: clip the global gradient norm of encoder + heads (0: off)
     stack: int = 0  # frames per input; 0: the dataset's frame_stack
     # frames between stacked frames; 0: the dataset's frame_skip (VAE-Frameskip); 1: VAE
     spacing: int = 0
@@ -44,6 +52,11 @@ class PretrainConfig:
             raise ValueError(
                 "pretrain.stack, spacing and offset must be >= 0 (0: from the dataset)"
             )
+        if self.optimizer not in ("adam", "adamw") or self.schedule not in ("constant", "cosine"):
+            raise ValueError(f"pretrain.optimizer={self.optimizer!r} / pretrain.schedule={self.schedule!r}; "
+                             f"choose adam | adamw and constant | cosine")
+        if min(self.weight_decay, self.warmup_epochs, self.grad_clip) < 0:
+            raise ValueError("pretrain.weight_decay, warmup_epochs and grad_clip must be >= 0 (0: off)")
 
 
 def dataset_path(spec: str) -> Path:
@@ -67,17 +80,16 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg.encoder`` with ``cfg.objective`` on ``cfg.pretrain.dataset``; returns a
     summary (``stopped: True`` when a signal ended it early: resume with ``--resume``)."""
     import numpy as np
-    import torch
     from tqdm import tqdm
 
     from visrep import checkpoint, registry
     from visrep.data.datasets import FrameDataset
     from visrep.encoders.pretrained import build_encoder, save_encoder
     from visrep.log import Logger
-    from visrep.train.guards import check_losses
+    from visrep.objectives.step import objective_step
+    from visrep.optim import load_schedule, make_optimizer, make_schedule
     from visrep.train.signals import StopRequest
     from visrep.utils import (
-        autocast,
         generator_state,
         resolve_device,
         rng_state,
@@ -105,19 +117,23 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     if objective is None:
         raise ValueError("pretraining needs an objective: objective.name=vae | infomax | ...")
     objective = objective.to(device)
-    optimizers = [torch.optim.Adam(encoder.parameters(), lr=p.lr), objective.make_optimizer()]
+    optimizers = [make_optimizer(p.optimizer, encoder.parameters(), p.lr, p.weight_decay),
+                  objective.make_optimizer()]
     optimizers = [o for o in optimizers if o is not None]
     logger = Logger(run_dir, tensorboard=cfg.tensorboard)
     rng = np.random.default_rng(cfg.seed)
     per_epoch = len(anchors) // p.batch_size
     total = max(1, int(round(p.epochs * per_epoch)))
+    warmup = int(round(p.warmup_epochs * per_epoch))
+    schedules = [make_schedule(opt, p.schedule, total, warmup) for opt in optimizers]
     sums: dict[str, float] = {}
     start, it, spent, row = time.time(), 0, 0.0, {}
 
     def save() -> None:
         checkpoint.save(run_dir, it, {
             "encoder": encoder.state_dict(), "objective": objective.state_dict(),
-            "optimizers": [o.state_dict() for o in optimizers], "row": row, "sums": sums,
+            "optimizers": [o.state_dict() for o in optimizers], "schedules": [s.state_dict() for s in schedules],
+            "row": row, "sums": sums,
             "counters": {"iteration": it, "seconds": spent + time.time() - start},
             "rng": {"numpy": generator_state(rng), "global": rng_state()}})
 
@@ -127,6 +143,9 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         objective.load_state_dict(state["objective"])
         for opt, opt_state in zip(optimizers, state["optimizers"]):
             opt.load_state_dict(opt_state)
+        for schedule, schedule_state in zip(schedules, state.get("schedules") or [None] * len(schedules)):
+            # a run extended to more epochs re-stretches its schedule from the iteration reached
+            load_schedule(schedule, schedule_state, int(state["counters"]["iteration"]))
         it, spent, row = int(state["counters"]["iteration"]), float(state["counters"]["seconds"]), state["row"]
         sums = dict(state["sums"])  # a mid-epoch stop keeps its partial epoch means
         set_generator_state(rng, state["rng"]["numpy"])
@@ -143,17 +162,11 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
                 if hasattr(objective, "set_epoch"):
                     objective.set_epoch(it / per_epoch)
                 batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
-                with autocast(device, cfg.precision):
-                    z = encoder(batch.obs)
-                    loss, metrics = objective.loss(encoder, batch, z=z)
-                for opt in optimizers:
-                    opt.zero_grad(set_to_none=True)
-                loss.backward()
-                for opt in optimizers:
-                    opt.step()
-                objective.after_update(encoder)
-                metrics = {"pretrain/loss": loss.item(), **metrics}
-                check_losses(metrics, f"iteration {it}", run_dir)
+                metrics = objective_step(objective, encoder, batch, optimizers, grad_clip=p.grad_clip,
+                                         precision=cfg.precision, name="pretrain/loss",
+                                         where=f"iteration {it}", run_dir=run_dir)
+                for schedule in schedules:
+                    schedule.step()
                 it += 1
                 bar.update(1)
                 for key, value in metrics.items():

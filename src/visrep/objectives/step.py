@@ -1,0 +1,56 @@
+"""``objective_step``: one gradient step of an objective, the step every objective loop shares.
+
+Zero the gradients, the objective's loss on the raw batch (it builds its own views), the one
+non-finite guard (``visrep.errors.check_losses`` -> ``check_finite``) *before* backward, so no NaN
+gradient reaches a weight, backward, optional gradient-norm clipping, step, ``after_update`` (e.g. a
+momentum encoder's EMA). ``visrep pretrain`` calls it; a joint agent's critic step is the same
+sequence with its critic loss added (``extra_loss``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from visrep.errors import check_losses
+from visrep.objectives.base import Objective
+from visrep.types import Batch
+from visrep.utils import autocast
+
+
+def objective_step(objective: Objective, encoder: nn.Module, batch: Batch,
+                   optimizers: Sequence[torch.optim.Optimizer | None], *, z: Tensor | None = None,
+                   extra_loss: Tensor | None = None, weight: float = 1.0, grad_clip: float = 0.0,
+                   precision: str = "fp32", name: str = "loss", where: str = "",
+                   run_dir: Path | str | None = None) -> dict[str, float]:
+    """One step on ``loss = extra_loss + weight * objective.loss(encoder, batch, z)``.
+
+    optimizers: every optimizer whose parameters the loss trains (encoder and the objective's heads;
+    None entries skipped), zeroed and stepped together. z: the encoder's output on the caller's own
+    view, with grad (reuse: one encoder pass), or None: the objective encodes the views it builds.
+    extra_loss: a loss of the caller's (a critic's) added before the single backward. grad_clip > 0:
+    clip the global norm of all their parameters' gradients. The loss runs under bf16 autocast when
+    ``precision="bf16"`` on the batch's device. Returns ``{name: loss, **objective metrics}``;
+    raises ``NonFiniteLoss`` naming ``where`` (and ``run_dir``'s checkpoints) on a NaN / inf loss.
+    """
+    optimizers = [opt for opt in optimizers if opt is not None]
+    for opt in optimizers:
+        opt.zero_grad(set_to_none=True)
+    with autocast(batch.obs.device, precision):
+        objective_loss, metrics = objective.loss(encoder, batch, z=z)
+    loss = objective_loss if weight == 1.0 else weight * objective_loss
+    if extra_loss is not None:
+        loss = extra_loss + loss
+    metrics = {name: loss.item(), **metrics}
+    check_losses(metrics, where, run_dir)
+    loss.backward()
+    if grad_clip > 0:
+        params = [p for opt in optimizers for group in opt.param_groups for p in group["params"]]
+        torch.nn.utils.clip_grad_norm_(params, grad_clip)
+    for opt in optimizers:
+        opt.step()
+    objective.after_update(encoder)
+    return metrics
