@@ -11,7 +11,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "visrep"
 RULES = {
     "envs": ("torch", "visrep.agents", "visrep.objectives"),
     "encoders": ("visrep.envs", "visrep.agents", "visrep.objectives", "visrep.log"),
-    "augment.py": ("visrep.envs", "visrep.agents", "visrep.objectives", "visrep.log"),
+    "augment.py": ("visrep.envs", "visrep.agents", "visrep.objectives", "visrep.log", "visrep.accel"),
+    "accel": ("visrep.agents", "visrep.objectives", "visrep.envs", "visrep.train", "visrep.data"),
     "objectives": ("visrep.agents", "visrep.data", "visrep.envs", "visrep.log"),
     "agents": ("visrep.envs", "visrep.data", "visrep.log"),
     "data": ("visrep.agents", "visrep.objectives"),

@@ -71,7 +71,8 @@ def test_random_shift_channels_last_writes_that_layout_with_the_same_values():
 
 
 def test_shift_to_bf16_channels_last_equals_the_gather_and_cast(monkeypatch, tmp_path):
-    from visrep import native
+    from visrep.accel import native
+    from visrep.accel.inputs import shift
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # a fresh cache: compiled here, if a compiler exists
     native.library.cache_clear()
@@ -80,7 +81,7 @@ def test_shift_to_bf16_channels_last_equals_the_gather_and_cast(monkeypatch, tmp
     threads_before = torch.get_num_threads()
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        out = augment.random_shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16)
+        out = shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16)  # the agents' seam
         assert out.dtype == torch.bfloat16 and out.is_contiguous(memory_format=torch.channels_last)
         assert torch.equal(out, ref)
     torch.set_num_threads(threads_before)
@@ -92,10 +93,16 @@ def test_shift_to_bf16_channels_last_equals_the_gather_and_cast(monkeypatch, tmp
         assert torch.equal(native.shift_to_bf16_channels_last(odd, top, left),
                            augment._window(odd, top, left, 13, 13, True).to(torch.bfloat16))
         assert list(tmp_path.glob("visrep/kernels-*.so"))
+        calls = []
+        kernel = native.shift_to_bf16_channels_last
+        monkeypatch.setattr(native, "shift_to_bf16_channels_last", lambda *a: calls.append(1) or kernel(*a))
+        assert torch.equal(shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16), ref)
+        assert calls == [1]  # the seam reaches the compiled pass
+        monkeypatch.setattr(native, "shift_to_bf16_channels_last", kernel)
     monkeypatch.setenv("VISREP_NATIVE", "0")  # opting out keeps the PyTorch path, same values
     native.library.cache_clear()
     assert native.library() is None and native.shift_to_bf16_channels_last(x, top, left) is None
-    out = augment.random_shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16)
+    out = shift(x, pad=4, generator=seeded(5), channels_last=True, dtype=torch.bfloat16)
     assert torch.equal(out, ref)
     native.library.cache_clear()
 

@@ -35,3 +35,30 @@ def test_allocator_setting_applies_once_and_can_be_opted_out():
     env = {**__import__("os").environ, "VISREP_MALLOC": "default"}
     opted = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert opted.stdout.split() == ["False", "False", "False"]
+
+
+def test_a_failed_native_build_shows_its_compiler_output_in_doctor(monkeypatch, tmp_path, capsys):
+    from pathlib import Path
+
+    from visrep.accel import native
+
+    cc = tmp_path / "broken-cc"
+    cc.write_text("#!/bin/sh\necho 'shift.c:1:1: warning: first' >&2\n"
+                  "echo 'shift.c:2:1: error: no AMX today' >&2\nexit 1\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # nothing cached: this cc must build
+    monkeypatch.setattr("visrep.envs.doctor.check_suites", lambda: [])  # the kernels line only
+    native.library.cache_clear()
+    native.amx_conv_available.cache_clear()
+    try:
+        assert native.library() is None
+        line = native.status()
+        assert line.startswith("build failed (shift.c:2:1: error: no AMX today); full compiler output: "), line
+        log = Path(line.split("full compiler output: ")[1].split(" -- ")[0])
+        assert log.read_text().count("error: no AMX today") == len(native.FLAG_SETS)  # every attempt kept
+        main(["doctor", "--json"])
+        assert json.loads(capsys.readouterr().out)["native_kernels"] == line
+    finally:
+        native.library.cache_clear()
+        native.amx_conv_available.cache_clear()

@@ -209,7 +209,7 @@ def test_mismatched_weights_are_reported_clearly(tmp_path):
 
 
 def test_map_linear_reads_a_channels_last_map_in_place_with_flatten_semantics():
-    from visrep.encoders.base import MapLinear
+    from visrep.accel import MapLinear
 
     torch.manual_seed(0)
     lin = MapLinear(6 * 4 * 3, 5, map_shape=(6, 4, 3))
@@ -234,7 +234,7 @@ def test_map_linear_reads_a_channels_last_map_in_place_with_flatten_semantics():
 
 
 def test_map_linear_state_dict_holds_the_flatten_meaning():
-    from visrep.encoders.base import MapLinear
+    from visrep.accel import MapLinear
 
     torch.manual_seed(0)
     lin = MapLinear(6 * 4 * 3, 5, map_shape=(6, 4, 3))
@@ -255,14 +255,18 @@ def test_map_linear_state_dict_holds_the_flatten_meaning():
 
 
 def test_encoder_maps_and_flat_features_agree():
+    from visrep.encoders.base import normalise_pixels
     from visrep.encoders.conv import ConvConfig, make_conv
 
     torch.manual_seed(0)
     enc = make_conv(ConvConfig(depth=2, channels=8, feature_dim=6), (3, 20, 20)).to(memory_format=torch.channels_last)
     obs = torch.randint(0, 256, (4, 3, 20, 20), dtype=torch.uint8).contiguous(memory_format=torch.channels_last)
-    fmap, flat = enc.encode_trunk(obs, flat=False), enc.encode_trunk(obs)
+    fmap = enc.encode_trunk(obs)  # channels_last: the trunk's map, which the heads read in place
+    flat = enc.trunk(normalise_pixels(obs)).flatten(1)
     assert fmap.ndim == 4 and flat.shape == (4, enc.trunk_dim) and torch.equal(fmap.flatten(1), flat)
     assert torch.allclose(enc.head(fmap), enc.head(flat), atol=1e-6)
     assert torch.allclose(enc(obs), enc.head(flat), atol=1e-6)
     no_head = make_conv(ConvConfig(depth=2, channels=8, feature_dim=0), (3, 20, 20))
-    assert no_head.encode_trunk(obs, flat=False).ndim == 2  # an identity head needs flat features
+    assert no_head.encode_trunk(obs).ndim == 2  # an identity head needs flat features
+    nchw = make_conv(ConvConfig(depth=2, channels=8, feature_dim=6), (3, 20, 20))
+    assert nchw.encode_trunk(obs.contiguous()).shape == (4, nchw.trunk_dim)  # an NCHW map: a free flat view

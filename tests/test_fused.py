@@ -1,4 +1,4 @@
-"""The fused bf16 conv + ReLU path of the conv encoder (visrep.encoders.fused): same values as eager
+"""The fused bf16 conv + ReLU path of the conv encoder (visrep.accel.fused): same values as eager
 bf16 autocast, gradients as close to fp32 as eager bf16's, used only where it applies."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import copy
 import pytest
 import torch
 
-import visrep.encoders.fused as fused
+import visrep.accel.fused as fused
 from visrep.encoders.conv import ConvConfig, make_conv
 
 pytestmark = pytest.mark.skipif(not fused.fused_available(), reason="this torch build has no oneDNN pointwise conv")
@@ -62,7 +62,8 @@ def test_in_place_relu_masks_give_the_same_gradients_bit_for_bit(monkeypatch, nc
     def grads():
         enc.zero_grad(set_to_none=True)
         with torch.autocast("cpu", torch.bfloat16):
-            h = enc.encode_trunk(x, flat=nchw_gradient)  # flat: the last layer gets an NCHW gradient
+            h = enc.encode_trunk(x)  # the channels_last map, which the head reads in place
+            h = h.flatten(1) if nchw_gradient else h  # flattened: the last layer gets an NCHW gradient
             z = enc.head(h)
         z.float().pow(2).sum().backward()
         return [p.grad.clone() for p in enc.parameters()]
@@ -111,7 +112,7 @@ def _onednn_conv_relu(x, weight, bias):
 
 
 def test_amx_convs_give_onednns_values():
-    from visrep import native
+    from visrep.accel import native
 
     if not native.amx_conv_available():
         pytest.skip("AMX conv kernels not in use (no AMX, no compiler, or VISREP_NATIVE=0)")
@@ -142,7 +143,7 @@ def test_amx_convs_give_onednns_values():
 
 
 def test_amx_convs_decline_what_they_do_not_cover():
-    from visrep import native
+    from visrep.accel import native
 
     cl = torch.channels_last
     x = torch.rand(2, 9, 84, 84).to(torch.bfloat16)
@@ -161,7 +162,7 @@ def test_amx_convs_decline_what_they_do_not_cover():
 
 
 def test_drq_encoder_on_the_amx_convs_matches_the_onednn_one(monkeypatch):
-    from visrep import native
+    from visrep.accel import native
 
     if not native.amx_conv_available():
         pytest.skip("AMX conv kernels not in use (no AMX, no compiler, or VISREP_NATIVE=0)")
@@ -181,7 +182,8 @@ def test_drq_encoder_on_the_amx_convs_matches_the_onednn_one(monkeypatch):
 
 
 def test_kernels_built_without_openmp_split_the_batch_themselves_and_agree(monkeypatch, tmp_path):
-    from visrep import augment, native
+    from visrep import augment
+    from visrep.accel import native
 
     if native.library() is None:
         pytest.skip("compiled kernels not in use (no compiler, or VISREP_NATIVE=0)")

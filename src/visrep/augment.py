@@ -22,7 +22,6 @@ from torch import Tensor
 
 from visrep.config import ConfigError, close_match_hint
 from visrep.views import color_jitter, gaussian_blur, grayscale, horizontal_flip, inception_crop, solarize
-from visrep.native import shift_to_bf16_channels_last
 
 
 # ---------------------------------------------------------------- randomness helpers
@@ -68,24 +67,28 @@ def none(x: Tensor, generator: torch.Generator | None = None) -> Tensor:
     return x
 
 
+def shift_offsets(x: Tensor, pad: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+    """The DrQ shift's per-sample offsets: (top, left), each (B,) int64 uniform on [-pad, pad]."""
+    b = x.shape[0]
+    return _randint(-pad, pad, b, x, generator), _randint(-pad, pad, b, x, generator)
+
+
+def shift_window(x: Tensor, top: Tensor, left: Tensor, channels_last: bool = False) -> Tensor:
+    """x (B, C, H, W) shifted by (top[b], left[b]) with replicate borders: same shape and dtype, exact."""
+    return _window(x, top, left, x.shape[2], x.shape[3], channels_last)
+
+
 def random_shift(x: Tensor, pad: int = 4, generator: torch.Generator | None = None,
                  channels_last: bool = False, dtype: torch.dtype | None = None) -> Tensor:
     """DrQ random shift (Kostrikov et al. 2020, Sec. 3.1): replicate-pad by ``pad``, crop back to
     H x W at a random integer offset per sample. (B, C, H, W) -> (B, C, H, W), same dtype, exact.
 
     For the encoders that read it: ``channels_last`` returns that memory format and ``dtype`` casts
-    (exact for pixel values in bf16 / float), the same values either way. A uint8 CPU batch asked for
-    as bf16 channels_last goes through one compiled pass (``visrep.native``) when a C compiler is
-    available, else through the gather and a cast.
+    (exact for pixel values in bf16 / float), the same values either way. Agents reach the compiled
+    bf16 channels_last pass through ``visrep.accel.InputPath.shift`` (the same draws and values).
     """
-    b, _, h, w = x.shape
-    top = _randint(-pad, pad, b, x, generator)
-    left = _randint(-pad, pad, b, x, generator)
-    if channels_last and dtype == torch.bfloat16:
-        out = shift_to_bf16_channels_last(x, top, left)
-        if out is not None:
-            return out
-    out = _window(x, top, left, h, w, channels_last)
+    top, left = shift_offsets(x, pad, generator)
+    out = shift_window(x, top, left, channels_last)
     return out if dtype is None else out.to(dtype)
 
 

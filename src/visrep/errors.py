@@ -42,7 +42,7 @@ def check_finite(value: float, name: str, where: str = "", run_dir: Path | str |
     kept = (f"the last good checkpoint in {Path(run_dir) / 'checkpoints'} is kept; resume it"
             if run_dir is not None else "retry")
     raise NonFiniteLoss(
-        f"{name} = {value}{at}: training diverged; {kept} with a lower learning rate, precision=fp32 "
+        f"non-finite loss: {name} = {value}{at}: training diverged; {kept} with a lower learning rate, precision=fp32 "
         f"or gradient clipping (agent.grad_clip for SAC, agent.max_grad_norm for PPO)")
 
 

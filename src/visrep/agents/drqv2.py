@@ -14,9 +14,12 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from visrep.agents.networks import TwinQ, adam, mlp
-from visrep.agents.sac import AGENT_AUGMENTS, agent_augment, optimizer_params, pixel_input_dtype
+from visrep import accel
+from visrep.agents.networks import TwinQ, adam, evaluating, mlp
+from visrep.agents.sac import AGENT_AUGMENTS, agent_augment, optimizer_params
 from visrep.agents.targets import soft_update_, td_target
+from visrep.encoders.pretrained import encoder_frozen, set_trainable_
+from visrep.errors import check_finite
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -74,27 +77,33 @@ class DrQv2:
         if objective is not None:
             raise ValueError("drqv2 takes no auxiliary objective here; use agent.name=sac with objective.name=...")
         self.cfg, self.device, self.precision = cfg, torch.device(device), precision
-        self.channels_last = channels_last and len(obs_shape) == 3
+        self.inputs = accel.InputPath(precision, channels_last, obs_shape)
         action_dim = int(np.prod(action_space.shape))
         self.encoder = encoder.to(self.device)
-        if self.channels_last:
-            self.encoder.to(memory_format=torch.channels_last)
-        self.frozen = not any(p.requires_grad for p in encoder.parameters())
+        self.inputs.place(self.encoder)
+        self.frozen = encoder_frozen(encoder)
         self.head_target = copy.deepcopy(self.encoder.head).requires_grad_(False)
         self.critic = TwinQ(encoder.repr_dim, action_dim, cfg.hidden_dim, cfg.hidden_depth).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor = DeterministicActor(encoder.new_head(), encoder.repr_dim, action_dim, cfg.hidden_dim,
                                         cfg.hidden_depth).to(self.device)
-        critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
-        self.critic_opt = adam(critic_params, lr=cfg.lr)
+        # every encoder parameter, frozen or not: Adam skips those without a gradient and keeps their
+        # state, so set_encoder_trainable(True) resumes stepping them where they stopped
+        self.critic_opt = adam(list(self.critic.parameters()) + list(self.encoder.parameters()), lr=cfg.lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last, pixel_input_dtype(precision))
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
+
+    def set_encoder_trainable(self, trainable: bool) -> None:
+        """Freeze or unfreeze the encoder (trunk and head) between stages; ``requires_grad``, train /
+        eval mode and ``self.frozen`` follow, and the critic optimizer skips it while frozen (keeping
+        its Adam state). ``head_target`` keeps its EMA of the (then fixed) head."""
+        set_trainable_(self.encoder, trainable)
+        self.frozen = encoder_frozen(self.encoder)
 
     def _trunk(self, obs: Tensor) -> Tensor:
-        if self.channels_last:
-            obs = obs.contiguous(memory_format=torch.channels_last)
-        with autocast(self.device, self.precision):  # a channels_last map feeds the MapLinear heads in place
-            return self.encoder.encode_trunk(obs, flat=not self.channels_last)
+        """Trunk features h, in the form the encoder's heads read."""
+        with autocast(self.device, self.precision):
+            return self.encoder.encode_trunk(self.inputs(obs))
 
     def _q(self, critic: nn.Module, head: nn.Module, h: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         with autocast(self.device, self.precision):
@@ -104,7 +113,7 @@ class DrQv2:
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
-        with autocast(self.device, self.precision):
+        with evaluating(self.encoder, self.actor), autocast(self.device, self.precision):
             mu = self.actor(self._trunk(obs_t))
         action = mu if eval_mode else clipped_noise_action(mu, scheduled_std(self.cfg, step), None)
         return action[0].float().cpu().numpy()
@@ -114,7 +123,8 @@ class DrQv2:
         batch = batch.to(self.device)
         std = scheduled_std(self.cfg, step)
         with torch.no_grad():
-            next_h = self._trunk(self.aug(batch.next_obs))
+            with evaluating(self.encoder):  # a target pass: BatchNorm on its running statistics
+                next_h = self._trunk(self.aug(batch.next_obs))
             with autocast(self.device, self.precision):
                 next_action = clipped_noise_action(self.actor(next_h), std, self.cfg.std_clip)
             tq1, tq2 = self._q(self.critic_target, self.head_target, next_h, next_action)
@@ -123,13 +133,13 @@ class DrQv2:
             h = self._trunk(self.aug(batch.obs))
         q1, q2 = self._q(self.critic, self.encoder.head, h, batch.action)
         critic_loss = ((q1 - target_q) ** 2).mean() + ((q2 - target_q) ** 2).mean()
-        _step(self.critic_opt, critic_loss)
+        _step(self.critic_opt, critic_loss, "critic/loss")
         h = h.detach()  # actor must not train the encoder
         with autocast(self.device, self.precision):
             action = clipped_noise_action(self.actor(h), std, self.cfg.std_clip)
         aq1, aq2 = self._q(self.critic, self.encoder.head, h, action)
         actor_loss = -torch.min(aq1, aq2).mean()
-        _step(self.actor_opt, actor_loss)
+        _step(self.actor_opt, actor_loss, "actor/loss")
         soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
         soft_update_(self.head_target, self.encoder.head, self.cfg.critic_tau)
         return {"critic/loss": critic_loss.item(), "critic/q": q1.mean().item(),
@@ -147,11 +157,10 @@ class DrQv2:
             getattr(self, key).load_state_dict(value)
 
 
-def _step(opt: torch.optim.Optimizer, loss: Tensor) -> None:
+def _step(opt: torch.optim.Optimizer, loss: Tensor, name: str) -> None:
     """One step of ``opt`` on ``loss``; gradients are computed for ``opt``'s parameters only (the
     actor loss runs through the critic, whose weight gradients it must not pay for)."""
-    if not torch.isfinite(loss):
-        raise FloatingPointError(f"non-finite loss {loss.item()}: lower agent.lr or try precision=fp32")
+    check_finite(loss.item(), name, "a DrQ-v2 update")  # before backward: no non-finite gradient reaches a weight
     opt.zero_grad(set_to_none=True)
     loss.backward(inputs=optimizer_params([opt]))
     opt.step()

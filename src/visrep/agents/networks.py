@@ -2,18 +2,30 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import torch
 from torch import Tensor, nn
 
+from visrep.encoders.base import orthogonal_init_
 
-def orthogonal_init_(module: nn.Module) -> None:
-    """Orthogonal weights, zero bias for Linear layers (SAC-AE appendix)."""
-    if isinstance(module, nn.Linear):
-        nn.init.orthogonal_(module.weight)
-        if module.bias is not None:
-            nn.init.zeros_(module.bias)
+
+@contextlib.contextmanager
+def evaluating(*modules: nn.Module) -> Iterator[None]:
+    """``modules`` in eval mode inside the block, each back in its own mode after it.
+
+    Acting and target passes run this way (BatchNorm on its running statistics, which it then leaves
+    alone, as the heavy-encoder papers do); updates run in train mode."""
+    modes = [(module, module.training) for module in modules]
+    for module, _ in modes:
+        module.eval()
+    try:
+        yield
+    finally:
+        for module, training in modes:
+            module.train(training)
 
 
 def mlp(in_dim: int, hidden_dim: int, out_dim: int, hidden_depth: int) -> nn.Sequential:

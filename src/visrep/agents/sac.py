@@ -14,9 +14,12 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from visrep import accel
 from visrep import augment as augmentations
-from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam
+from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
 from visrep.agents.targets import soft_update_, td_target
+from visrep.encoders.pretrained import encoder_frozen, set_trainable_
+from visrep.errors import ConfigError, check_finite
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -52,7 +55,7 @@ class SACConfig:
     svea_augment: str = "conv"
     aux_weight: float = 1.0  # weight of the objective's loss added to the critic loss
     grad_clip: float = 0.0  # 0: off
-    micro_batch: int = 0  # > 0: critic forward/backward in chunks of this many rows (CPU cache; same math)
+    micro_batch: int = 0  # > 0: critic forward/backward in chunks of this many rows (accel.row_chunks; same math)
 
     def __post_init__(self):
         if self.actor_head not in ("own", "shared"):
@@ -62,38 +65,31 @@ class SACConfig:
         for key in ("augment", "svea_augment"):
             if getattr(self, key) not in AGENT_AUGMENTS:
                 raise ValueError(f"agent.{key}={getattr(self, key)!r}; choose one of: {', '.join(AGENT_AUGMENTS)}")
+        if self.svea and self.m_q > 1:  # Eq. 10 has one view per stream; extra views would be dropped
+            raise ConfigError(f"agent.svea=true takes one view per stream (Eq. 10), got agent.m_q={self.m_q}; "
+                              "set agent.m_q=1")
 
 
 AGENT_AUGMENTS = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
 
 
-def agent_augment(name: str, pad: int, channels_last: bool = False, dtype: torch.dtype | None = None):
+def agent_augment(name: str, pad: int, inputs: accel.InputPath | None = None):
     """An augmentation that keeps the input shape, as the RL agents need.
 
-    shift: DrQ's pad-and-crop by ``pad`` pixels, written straight in the layout (``channels_last``)
-    and dtype (``dtype``, e.g. bf16) the agent's encoder reads; resized_crop: RAD's crop (a random
-    crop of at least H - 2*pad pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
+    shift: DrQ's pad-and-crop by ``pad`` pixels (written straight in the layout and dtype of the
+    agent's ``inputs`` when given); resized_crop: RAD's crop (a random crop of at least H - 2*pad
+    pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
     """
     if name == "shift":
-        return augmentations.get("shift", pad=pad, channels_last=channels_last, dtype=dtype)
+        return inputs.shift(pad) if inputs is not None else augmentations.get("shift", pad=pad)
     if name == "resized_crop":
         return lambda x: augmentations.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
     return augmentations.get(name)
 
 
-def pixel_input_dtype(precision: str) -> torch.dtype | None:
-    """The dtype a bf16 agent's augmentation writes its pixel batches in (integers <= 255 are exact
-    in bf16), or None: keep uint8 / the input dtype."""
-    return torch.bfloat16 if precision == "bf16" else None
-
-
 def optimizer_params(optimizers: list) -> list[Tensor]:
     """The parameters of these optimizers (None entries skipped), in order."""
     return [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]]
-
-
-def encoder_frozen(encoder: nn.Module) -> bool:
-    return not any(p.requires_grad for p in encoder.parameters())
 
 
 class SAC:
@@ -104,7 +100,7 @@ class SAC:
                  channels_last: bool = False):
         self.cfg, self.device, self.precision = cfg, torch.device(device), precision
         self.action_dim = int(np.prod(action_space.shape))
-        self.channels_last = channels_last and len(obs_shape) == 3
+        self.inputs = accel.InputPath(precision, channels_last, obs_shape)
         self.encoder = encoder.to(self.device)
         self.frozen = encoder_frozen(encoder)
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
@@ -116,39 +112,32 @@ class SAC:
         self.log_alpha = torch.tensor(float(np.log(cfg.init_temperature)), device=self.device, requires_grad=True)
         self.target_entropy = -float(self.action_dim) if cfg.target_entropy is None else cfg.target_entropy
         self.objective = objective.to(self.device) if objective is not None else None
-        if self.channels_last:
-            for module in (self.encoder, self.encoder_target, self.objective):
-                if module is not None:
-                    module.to(memory_format=torch.channels_last)
-        critic_params = list(self.critic.parameters()) + [p for p in self.encoder.parameters() if p.requires_grad]
-        self.critic_opt = adam(critic_params, lr=cfg.critic_lr)
+        self.inputs.place(self.encoder, self.encoder_target, self.objective)
+        # every encoder parameter, frozen or not: Adam skips those without a gradient and keeps their
+        # state, so set_encoder_trainable(True) resumes stepping them where they stopped
+        self.critic_opt = adam(list(self.critic.parameters()) + list(self.encoder.parameters()), lr=cfg.critic_lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
-        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.channels_last, pixel_input_dtype(precision))
+        self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
 
     @property
     def alpha(self) -> Tensor:
         return self.log_alpha.exp()
 
-    def _prep(self, obs: Tensor) -> Tensor:
-        return obs.contiguous(memory_format=torch.channels_last) if self.channels_last else obs
-
-    def _shared_input(self, obs: Tensor) -> Tensor:
-        """Memory format and bf16 cast done once for an input that several encoder passes read.
-
-        Pixels stay at pixel scale (integers <= 255 are exact in bf16); the encoders normalise.
-        """
-        obs = self._prep(obs)
-        if self.precision == "bf16" and not obs.is_floating_point() and obs.ndim == 4:
-            obs = obs.to(torch.bfloat16)
-        return obs
+    def set_encoder_trainable(self, trainable: bool) -> None:
+        """Freeze or unfreeze the encoder between stages: ``requires_grad``, train / eval mode and
+        ``self.frozen`` follow. The critic optimizer holds every encoder parameter: a frozen one gets
+        no gradient, so Adam skips it and keeps its moments for when it is unfrozen. The encoder
+        target's EMA keeps running while frozen: it tracks the fixed weights (docs/methods/sac.md)."""
+        set_trainable_(self.encoder, trainable)
+        self.frozen = encoder_frozen(self.encoder)
 
     def _trunk(self, encoder: nn.Module, obs: Tensor) -> Tensor:
-        """Trunk features h; a channels_last agent keeps h as the 4-d map its heads read in place."""
+        """Trunk features h, in the form the encoder's heads read."""
         with autocast(self.device, self.precision):
-            return encoder.encode_trunk(self._prep(obs), flat=not self.channels_last)
+            return encoder.encode_trunk(self.inputs(obs))
 
     def _features(self, encoder: nn.Module, obs: Tensor) -> tuple[Tensor, Tensor]:
         """(trunk features h, projected features z) in one encoder pass."""
@@ -166,7 +155,7 @@ class SAC:
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
-        with autocast(self.device, self.precision):
+        with evaluating(self.encoder, self.actor), autocast(self.device, self.precision):
             h = self._actor_input(self._trunk(self.encoder, obs_t))
             if eval_mode:  # the policy mean, drawing no random numbers
                 action = torch.tanh(self.actor(h)[0])
@@ -187,42 +176,48 @@ class SAC:
 
     @torch.no_grad()
     def _target_q(self, batch: Batch) -> Tensor:
-        """r + discount * (min target Q - alpha log pi), averaged over K augmented next observations."""
+        """r + discount * (min target Q - alpha log pi), averaged over K augmented next observations.
+        Both encoder passes run in eval mode (BatchNorm: running statistics, left unchanged)."""
         k, size = self.cfg.k_target, len(batch)
-        next_obs = self._shared_input(self.aug(_repeat(batch.next_obs, k)))  # two encoders read it
-        with autocast(self.device, self.precision):
-            next_action, next_log_prob, _ = self.actor.sample(self._actor_input(self._trunk(self.encoder, next_obs)))
-        _, next_z = self._features(self.encoder_target, next_obs)
+        next_obs = self.inputs.shared(self.aug(_repeat(batch.next_obs, k)))  # two encoders read it
+        with evaluating(self.encoder, self.encoder_target):
+            with autocast(self.device, self.precision):
+                next_h = self._actor_input(self._trunk(self.encoder, next_obs))
+                next_action, next_log_prob, _ = self.actor.sample(next_h)
+            _, next_z = self._features(self.encoder_target, next_obs)
         tq1, tq2 = self._q_net(self.critic_target, next_z, next_action)
         next_v = (torch.min(tq1, tq2) - self.alpha.detach() * next_log_prob).view(k, size, 1).mean(0)
         return td_target(batch.reward, batch.discount, next_v)
 
+    def _critic_views(self, obs: Tensor) -> tuple[Tensor, list[float]]:
+        """The observations the critic regresses, with their loss weights: DrQ's M augmented views
+        (mean over M), or SVEA's two streams [aug(s), svea_aug(aug(s))] (Eq. 10, m_q == 1)."""
+        views = self.aug(_repeat(obs, self.cfg.m_q))
+        if not self.cfg.svea:
+            return views, [1.0 / self.cfg.m_q] * self.cfg.m_q
+        return torch.cat([views.float(), self.svea_aug(views).float()]), [self.cfg.svea_alpha, self.cfg.svea_beta]
+
     def _update_critic(self, batch: Batch) -> tuple[dict[str, float], Tensor]:
         cfg, size = self.cfg, len(batch)
         target_q = self._target_q(batch)
-        obs = self.aug(_repeat(batch.obs, cfg.m_q))
-        weights = [1.0 / cfg.m_q] * cfg.m_q  # DrQ: mean over M augmentations
-        if cfg.svea:  # Eq. 10: both streams regress on the same unaugmented-next target
-            obs = torch.cat([obs[:size].float(), self.svea_aug(obs[:size]).float()])
-            weights = [cfg.svea_alpha, cfg.svea_beta]
+        obs, weights = self._critic_views(batch.obs)  # every view regresses on the same target
         action, target = batch.action.repeat(len(weights), 1), target_q.repeat(len(weights), 1)
         w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
-        # micro-batches: same gradient, accumulated chunk by chunk, so activations stay in cache
-        chunk = cfg.micro_batch if cfg.micro_batch > 0 and self.objective is None else len(obs)
         optimizers = [self.critic_opt, self.objective_opt]
         _zero_grad(optimizers)
         hs, qs, critic_loss, metrics = [], [], 0.0, {}
-        for rows in (slice(i, i + chunk) for i in range(0, len(obs), chunk)):
+        # row chunks accumulate the same gradient; with an objective the whole batch (all negatives)
+        for rows in accel.row_chunks(len(obs), cfg.micro_batch if self.objective is None else 0):
             with torch.no_grad() if self.frozen else torch.enable_grad():
                 h, z = self._features(self.encoder, obs[rows])
             q1, q2 = self._q_net(self.critic, z, action[rows])
             loss = (w[rows] * ((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2)).sum() / size
             critic_loss += loss.item()
-            if self.objective is not None:  # whole batch: contrastive objectives need all negatives
+            if self.objective is not None:
                 with autocast(self.device, self.precision):  # objectives return fp32 losses
                     aux_loss, metrics = self.objective.loss(self.encoder, batch, z=z[:size])
                 loss = loss + cfg.aux_weight * aux_loss
-            _backward(loss)
+            _backward(loss, "critic/loss")
             hs.append(h.detach())
             qs.append(q1.detach())
         self._clip_and_step(optimizers)
@@ -244,17 +239,17 @@ class SAC:
             action, log_prob, _ = self.actor.sample(self._actor_input(h))
         q1, q2 = self._q_net(self.critic, z, action)
         actor_loss = (self.alpha.detach() * log_prob - torch.min(q1, q2)).mean()
-        self._step([self.actor_opt], actor_loss)
+        self._step([self.actor_opt], actor_loss, "actor/loss")
         alpha_loss = (self.alpha * (-log_prob.detach() - self.target_entropy)).mean()
-        self._step([self.alpha_opt], alpha_loss)
+        self._step([self.alpha_opt], alpha_loss, "alpha/loss")
         return {"actor/loss": actor_loss.item(), "actor/entropy": -log_prob.mean().item(),
                 "alpha/value": self.alpha.item(), "alpha/loss": alpha_loss.item()}
 
-    def _step(self, optimizers: list, loss: Tensor) -> None:
+    def _step(self, optimizers: list, loss: Tensor, name: str) -> None:
         """Gradients for these optimizers' parameters only: the actor loss runs through the critic,
         whose weight gradients it must not pay for (nor leave behind)."""
         _zero_grad(optimizers)
-        _backward(loss, optimizer_params(optimizers))
+        _backward(loss, name, optimizer_params(optimizers))
         self._clip_and_step(optimizers)
 
     def _clip_and_step(self, optimizers: list) -> None:
@@ -313,9 +308,8 @@ def _zero_grad(optimizers: list) -> None:
             opt.zero_grad(set_to_none=True)
 
 
-def _backward(loss: Tensor, inputs: list[Tensor] | None = None) -> None:
-    if not torch.isfinite(loss):
-        raise FloatingPointError(f"non-finite loss {loss.item()}: lower the learning rates or try precision=fp32")
+def _backward(loss: Tensor, name: str, inputs: list[Tensor] | None = None) -> None:
+    check_finite(loss.item(), name, "a SAC update")  # before backward: no non-finite gradient reaches a weight
     loss.backward(inputs=inputs)
 
 

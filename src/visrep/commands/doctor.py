@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import torch
 
-    from visrep import native
+    from visrep import accel
     from visrep.envs.doctor import check_suites
 
     report = {
@@ -24,7 +24,7 @@ def main(args: argparse.Namespace) -> int:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cuda": torch.cuda.is_available(),
         "bf16_matmul_speedup": _bf16_speedup(),
-        "native_kernels": native.status(),
+        "native_kernels": accel.status(),  # a failed build: its first error and the log path
         "suites": check_suites(),
     }
     if args.json:

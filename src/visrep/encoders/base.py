@@ -1,7 +1,9 @@
 """The Encoder contract (docs/methods/encoders.md): pixels -> trunk -> head -> z (B, repr_dim).
 
 Shared pieces: the head builder, weight initialisers (orthogonal Linear, delta-orthogonal conv as in
-SAC-AE), and loading trunk weights from a local safetensors / torch file (no downloads).
+SAC-AE), and loading trunk weights from a local safetensors / torch file (no downloads). The head's
+Linear and the form trunk features take on the fast path come from the acceleration layer
+(``visrep.accel.maps``).
 """
 
 from __future__ import annotations
@@ -11,72 +13,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-
-def compute_dtype(device_type: str, default: torch.dtype) -> torch.dtype:
-    """The autocast dtype when autocast is on for ``device_type``, else ``default``."""
-    return torch.get_autocast_dtype(device_type) if torch.is_autocast_enabled(device_type) else default
-
-
-class MapLinear(nn.Linear):
-    """``nn.Linear`` on a flattened (C, H, W) feature map that also takes the 4-d map itself.
-
-    With ``map_shape`` = (C, H, W) the weight is *stored* with its input dimension in (H, W, C)
-    order, the order a channels_last map lies in memory: ``forward(map)`` on a channels_last map
-    is one plain Linear on a free view of it (no copy of the map, none of the weight beyond
-    autocast's cast, and its gradient comes back channels_last). Its meaning is unchanged: the
-    product equals ``Linear(map.flatten(1))`` with the NCHW-flatten weight, which the flat (2-d or
-    NCHW) path builds by one cast-and-permute copy per call, and which is what ``state_dict``
-    writes and ``load_state_dict`` reads (checkpoints and weight files are independent of the
-    storage order). Adam moments follow the stored order. Without ``map_shape`` it is a Linear.
-    """
-
-    def __init__(self, in_features: int, out_features: int, map_shape: tuple[int, int, int] | None = None,
-                 bias: bool = True, device=None, dtype=None):
-        super().__init__(in_features, out_features, bias, device=device, dtype=dtype)
-        if map_shape is not None:
-            map_shape = tuple(int(d) for d in map_shape)
-            assert len(map_shape) == 3 and map_shape[0] * map_shape[1] * map_shape[2] == in_features, (
-                f"map_shape {map_shape} does not flatten to in_features={in_features}")
-        self.map_shape = map_shape
-
-    # the stored (O, H*W*C) order <-> the meaning's (O, C*H*W) order
-    def to_flat_order(self, weight: Tensor, dtype: torch.dtype | None = None) -> Tensor:
-        """(O, H*W*C) stored weight -> (O, C*H*W) NCHW-flatten weight, cast to ``dtype`` in the same copy."""
-        c, h, w = self.map_shape
-        out = torch.empty((weight.shape[0], c, h, w), dtype=dtype or weight.dtype, device=weight.device)
-        return out.copy_(weight.view(-1, h, w, c).permute(0, 3, 1, 2)).view(weight.shape[0], -1)
-
-    def to_map_order(self, weight: Tensor) -> Tensor:
-        """(O, C*H*W) NCHW-flatten weight -> (O, H*W*C) stored order."""
-        c, h, w = self.map_shape
-        return weight.reshape(-1, c, h, w).permute(0, 2, 3, 1).reshape(weight.shape[0], -1)
-
-    def flat_weight(self) -> Tensor:
-        """The weight in its NCHW-flatten meaning (a copy when stored in map order)."""
-        return self.weight if self.map_shape is None else self.to_flat_order(self.weight)
-
-    def forward(self, x: Tensor) -> Tensor:
-        if self.map_shape is None:
-            return super().forward(x.flatten(1) if x.ndim == 4 else x)
-        if x.ndim == 4 and tuple(x.shape[1:]) == self.map_shape and x.is_contiguous(memory_format=torch.channels_last):
-            return super().forward(x.permute(0, 2, 3, 1).reshape(x.shape[0], -1))  # a view: (B, H*W*C)
-        dtype = compute_dtype(x.device.type, self.weight.dtype)  # cast and permute in one copy
-        bias = None if self.bias is None else self.bias.to(dtype)
-        return nn.functional.linear(x.flatten(1).to(dtype), self.to_flat_order(self.weight, dtype), bias)
-
-    def _save_to_state_dict(self, destination, prefix, keep_vars):
-        super()._save_to_state_dict(destination, prefix, keep_vars)
-        if self.map_shape is not None:
-            weight = destination[prefix + "weight"]
-            destination[prefix + "weight"] = self.to_flat_order(weight if keep_vars else weight.detach())
-
-    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys,
-                              unexpected_keys, error_msgs):
-        key = prefix + "weight"
-        if self.map_shape is not None and key in state_dict and state_dict[key].shape == self.weight.shape:
-            state_dict[key] = self.to_map_order(state_dict[key])  # load_state_dict passes its own copy of the dict
-        super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys,
-                                      unexpected_keys, error_msgs)
+from visrep.accel.maps import MapLinear, compute_dtype, trunk_output
 
 
 def make_head(trunk_dim: int, feature_dim: int, layer_norm: bool, tanh: bool,
@@ -149,12 +86,13 @@ class Encoder(nn.Module):
             self.trunk_map_shape = tuple(int(d) for d in h.shape[1:])
         return int(h.flatten(1).shape[1])
 
-    def encode_trunk(self, obs: Tensor, flat: bool = True) -> Tensor:
-        """obs (B, *obs_shape), uint8 or float pixel scale -> h (B, trunk_dim).
+    def encode_trunk(self, obs: Tensor) -> Tensor:
+        """obs (B, *obs_shape), uint8 or float pixel scale -> h, the trunk features as the heads read them.
 
-        ``flat=False`` may return the trunk's 4-d map instead, when this encoder's heads take it
-        (``MapLinear``): the same features without the NCHW copy of a channels_last map. Such an h is
-        only for ``self.head`` / ``self.new_head()`` heads (and detach, cat, slicing).
+        h is (B, trunk_dim), or on the channels_last path the trunk's (B, C, H, W) map, which the heads
+        (``self.head``, ``self.new_head()``) read in place (``visrep.accel.trunk_output``); either way
+        ``h.flatten(1)`` is the (B, trunk_dim) vector, and h may be detached, concatenated and sliced
+        along the batch.
         """
         if self.pixels:
             forward_pixels = getattr(self.trunk, "forward_pixels", None)  # a trunk may fold the /255 in
@@ -162,19 +100,11 @@ class Encoder(nn.Module):
         else:
             assert obs.is_floating_point(), f"state encoders take float input, got {obs.dtype}"
             h = self.trunk(obs)
-        if not flat and h.ndim == 4 and self.heads_take_maps:
-            return h
-        return h.flatten(1)
-
-    @property
-    def heads_take_maps(self) -> bool:
-        """The head starts with a MapLinear, so ``encode_trunk(obs, flat=False)`` maps can feed it."""
-        return (isinstance(self.head, nn.Sequential) and isinstance(self.head[0], MapLinear)
-                and self.head[0].map_shape is not None)
+        return trunk_output(h, self.head)
 
     def forward(self, obs: Tensor) -> Tensor:
         """obs (B, *obs_shape) -> z (B, repr_dim)."""
-        return self.head(self.encode_trunk(obs, flat=False))
+        return self.head(self.encode_trunk(obs))
 
     def new_head(self) -> nn.Module:
         """A freshly initialised head of this encoder's architecture (e.g. the SAC-AE actor's)."""
@@ -189,12 +119,10 @@ class Encoder(nn.Module):
 # ---------------------------------------------------------------- initialisers
 def orthogonal_init_(module: nn.Module) -> None:
     """Linear: orthogonal weight, zero bias (SAC-AE ``weight_init``). Other modules untouched."""
-    if isinstance(module, nn.Linear):
-        if isinstance(module, MapLinear) and module.map_shape is not None:
-            with torch.no_grad():  # drawn in the NCHW-flatten meaning, stored in map order
-                module.weight.copy_(module.to_map_order(nn.init.orthogonal_(torch.empty_like(module.weight))))
-        else:
-            nn.init.orthogonal_(module.weight)
+    if isinstance(module, MapLinear):
+        module.orthogonal_()  # drawn in the NCHW-flatten meaning, stored in map order
+    elif isinstance(module, nn.Linear):
+        nn.init.orthogonal_(module.weight)
         if module.bias is not None:
             nn.init.zeros_(module.bias)
 

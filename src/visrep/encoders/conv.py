@@ -12,8 +12,8 @@ from typing import Literal
 
 from torch import Tensor, nn
 
+from visrep import accel
 from visrep.encoders.base import Encoder, delta_orthogonal_init_, load_trunk_weights, normalise_pixels
-from visrep.encoders.fused import conv_relu, wants_fused
 
 
 @dataclass(frozen=True)
@@ -53,24 +53,19 @@ class ConvTrunk(nn.Module):
                                     stride=first_stride if i == 0 else stride))
             layers.append(act())
         self.convs = nn.Sequential(*layers)
-        self.fuse_relu = activation == "relu"  # bf16 channels_last on CPU: one oneDNN kernel per layer
+        self.fuse_relu = activation == "relu"  # conv + ReLU pairs may run as one kernel (visrep.accel)
 
     def forward(self, x: Tensor) -> Tensor:
         """x: float in [0, 1]."""
-        return self._fused(x) if self.fuse_relu and wants_fused(x) else self.convs(x)
+        h = accel.conv_relu_stack(self.convs, x) if self.fuse_relu else None
+        return self.convs(x) if h is None else h
 
     def forward_pixels(self, obs: Tensor) -> Tensor:
-        """obs: uint8 or float pixel scale [0, 255]. On the fused path the 1/255 is folded into the first
-        conv's weight (one bf16 cast of the pixels, no scaling pass; integers <= 256 are exact in bf16)."""
-        if self.fuse_relu and wants_fused(obs):
-            return self._fused(obs, first_scale=1.0 / 255.0)
-        return self.convs(normalise_pixels(obs))
-
-    def _fused(self, x: Tensor, first_scale: float = 1.0) -> Tensor:
-        last = len(self.convs) - 2
-        for i in range(0, len(self.convs), 2):  # (conv, ReLU) pairs; each inner output feeds only the next
-            x = conv_relu(self.convs[i], x, scale=first_scale if i == 0 else 1.0, private_grad=i < last)
-        return x
+        """obs: uint8 or float pixel scale [0, 255]. Where the fused kernel applies the 1/255 is folded
+        into the first conv's weight (one bf16 cast of the pixels, no scaling pass; integers <= 256 are
+        exact in bf16)."""
+        h = accel.conv_relu_stack(self.convs, obs, first_scale=1.0 / 255.0) if self.fuse_relu else None
+        return self.convs(normalise_pixels(obs)) if h is None else h
 
 
 class ConvEncoder(Encoder):

@@ -97,16 +97,27 @@ def load_encoder_weights(encoder: nn.Module, path: str | Path) -> dict[str, Any]
     return header
 
 
-def freeze_(encoder: nn.Module) -> nn.Module:
-    """No gradients and eval mode, in place: a frozen encoder neither learns nor updates
-    statistics."""
-    encoder.requires_grad_(False)
-    encoder.eval()
+def set_trainable_(encoder: nn.Module, trainable: bool) -> nn.Module:
+    """``requires_grad`` and train / eval mode of every encoder parameter and module, in place: a
+    frozen (untrainable) encoder neither learns nor updates statistics (BatchNorm uses its running
+    ones)."""
+    encoder.requires_grad_(trainable)
+    encoder.train(trainable)
     return encoder
 
 
+def freeze_(encoder: nn.Module) -> nn.Module:
+    """No gradients and eval mode, in place: a frozen encoder neither learns nor updates
+    statistics."""
+    return set_trainable_(encoder, False)
+
+
 def encoder_frozen(encoder: nn.Module | None) -> bool:
-    """True when no encoder parameter requires a gradient (agents then learn on stored features)."""
+    """True when the encoder has parameters and none requires a gradient (agents then learn on
+    stored features / encode under ``no_grad``).
+
+    The one definition (PPO, SAC, DrQ-v2): an encoder without parameters (``identity``, or None) is
+    not frozen, as there is nothing to freeze; agents then simply pass its features through."""
     if encoder is None:
         return False
     params = list(encoder.parameters())

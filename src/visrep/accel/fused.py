@@ -5,8 +5,9 @@ Eager PyTorch writes the conv's output, then reads it back and writes it again f
 oneDNN's post-op applies the ReLU while the conv's output tile is still in registers. The backward
 is the usual one, ``threshold_backward`` on the saved output (on its int16 bits: ``relu_backward``)
 then ``convolution_backward``, so the gradients equal eager's up to bf16 rounding. Used by
-``ConvTrunk`` only where the kernel exists. Where the CPU has AMX, the forward of the DrQ trunk's
-unpadded 3x3 convs runs on visrep's own kernels (``visrep.native``): the stride-2 first conv over at
+``ConvTrunk`` (through ``visrep.accel.conv_relu_stack``) only where the kernel exists. Where the CPU has
+AMX, the forward of the DrQ trunk's unpadded 3x3 convs runs on visrep's own kernels
+(``visrep.accel.native``, ``conv_amx.c``): the stride-2 first conv over at
 most 10 channels (~2x faster than oneDNN's for the stack of 9) and the stride-1 32k -> 32k-channel
 layers (~10-25 % faster); the same values as oneDNN's (tested). The backward stays oneDNN's.
 """
@@ -18,7 +19,7 @@ import functools
 import torch
 from torch import Tensor, nn
 
-from visrep import native as _native
+from visrep.accel import native as _native
 
 
 @functools.lru_cache(maxsize=1)
@@ -104,3 +105,17 @@ def conv_relu(conv: nn.Conv2d, x: Tensor, scale: float = 1.0, private_grad: bool
         bias = None if conv.bias is None else conv.bias.to(dtype)
         return _ConvReLU.apply(x.to(dtype), weight.to(dtype), bias, list(conv.stride), list(conv.padding),
                                private_grad)
+
+
+def conv_relu_stack(convs: nn.Sequential, x: Tensor, first_scale: float = 1.0) -> Tensor | None:
+    """A (Conv2d, ReLU)* stack on the fused kernel, ``first_scale`` folded into the first conv's weight;
+    None where the kernel does not apply (not bf16 autocast on CPU with a channels_last input, or a
+    torch build without it): the caller then runs the stack eagerly.
+
+    Each inner layer's output feeds only the next, so its gradient may be masked in place."""
+    if not wants_fused(x):
+        return None
+    last = len(convs) - 2
+    for i in range(0, len(convs), 2):
+        x = conv_relu(convs[i], x, scale=first_scale if i == 0 else 1.0, private_grad=i < last)
+    return x
