@@ -196,9 +196,11 @@ def _fake_cfg(tmp_path, *overrides):
 
 
 def test_reward_shaping_cannot_reach_eval_return(tmp_path, monkeypatch):
-    real = on_policy.make_env
+    import visrep.envs
+
+    real = visrep.envs.make_env
     monkeypatch.setattr(
-        on_policy, "make_env", lambda env_cfg, seed: _ShapedToy(real(env_cfg, seed))
+        visrep.envs, "make_env", lambda env_cfg, seed: _ShapedToy(real(env_cfg, seed))
     )
     cfg = _fake_cfg(tmp_path, "frames=400", "eval_every_frames=200")
     summary = on_policy.run(cfg, tmp_path, resume=False)

@@ -27,7 +27,7 @@ from visrep.errors import ConfigError, close_match_hint  # noqa: F401 - re-expor
 class TrainConfig:
     """Top-level run keys. Budgets and intervals are in environment frames (action repeat included)."""
 
-    paradigm: Literal["off_policy", "on_policy"] = "off_policy"
+    paradigm: str = "off_policy"  # a row of registry.PARADIGMS (off_policy | on_policy | ...)
     seed: int = 1
     device: str = "cpu"  # cpu | cuda | cuda:N | auto
     precision: Literal["fp32", "bf16"] = "fp32"  # bf16 autocast for network passes (CPU and GPU)
@@ -60,25 +60,17 @@ class TrainConfig:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 0")
 
 
-@dataclass(frozen=True)
-class ReplayConfig:
-    capacity: int = 100_000  # transitions
-    n_step: int = 1
-    gamma: float = 0.99
-
-
 NAMED_SECTIONS = ("env", "encoder", "agent", "objective")
-# fixed sections: name -> "module:ConfigClass", resolved lazily
-FIXED_SECTIONS: dict[str, str] = {
-    "replay": "visrep.config:ReplayConfig",
-    "collect": "visrep.train.collect:CollectConfig",
-    "pretrain": "visrep.train.pretrain:PretrainConfig",
-}
 DEFAULT_NAMES = {"env": "dmc", "encoder": "conv", "agent": "sac", "objective": "none"}
 
 
 class Config:
-    """Frozen view of a resolved config: ``cfg.seed``, ``cfg.agent.lr`` ... Use ``to_dict`` to save."""
+    """Frozen view of a resolved config: ``cfg.seed``, ``cfg.agent.lr`` ... Use ``to_dict`` to save.
+
+    It holds the named sections, the fixed sections its paradigm declares (``registry.PARADIGMS``)
+    and those its preset names; any other registered fixed section reads as its defaults
+    (``cfg.pretrain`` of a run that never pretrains) without being written to ``config.yaml``.
+    """
 
     __slots__ = ("_top", "_sections")
 
@@ -90,13 +82,22 @@ class Config:
         sections = object.__getattribute__(self, "_sections")
         if key in sections:
             return sections[key]
+        if key in registry.SECTIONS:
+            return registry.section_class(key)()
         return getattr(object.__getattribute__(self, "_top"), key)
+
+    def has_section(self, name: str) -> bool:
+        return name in self._sections
 
     def __setattr__(self, key: str, value: Any) -> None:
         raise dataclasses.FrozenInstanceError(f"config is frozen; cannot set '{key}'")
 
     def replace(self, **top_changes: Any) -> Config:
         return Config(dataclasses.replace(self._top, **top_changes), self._sections)
+
+    def with_section(self, name: str, section: Any) -> Config:
+        """A copy with section ``name`` replaced (e.g. ``dataclasses.replace(cfg.encoder, ...)``)."""
+        return Config(self._top, {**self._sections, name: section})
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self._top)
@@ -205,9 +206,11 @@ def from_dict(data: dict[str, Any]) -> Config:
         name = str(raw.get("name", DEFAULT_NAMES[section]))
         raw["name"] = name
         sections[section] = build_dataclass(registry.config_class(section, name), raw, section)
-    for section, path in FIXED_SECTIONS.items():
-        raw = data.pop(section, None) or {}
-        sections[section] = build_dataclass(registry.resolve(path), raw, section)
+    paradigm = registry.paradigm(str(data.get("paradigm", TrainConfig.paradigm)))
+    for section in list(registry.SECTIONS):
+        if section in data or section in paradigm.sections:
+            raw = data.pop(section, None) or {}
+            sections[section] = build_dataclass(registry.section_class(section), raw, section)
     top = build_dataclass(TrainConfig, data, "")
     return Config(top, sections)
 
@@ -218,7 +221,7 @@ def build_dataclass(cls: type, raw: dict[str, Any], where: str) -> Any:
     hints = typing.get_type_hints(cls)
     valid = [f.name for f in dataclasses.fields(cls)]
     prefix = f"{where}." if where else ""
-    known = valid + ([] if where else list(NAMED_SECTIONS) + list(FIXED_SECTIONS))
+    known = valid + ([] if where else list(NAMED_SECTIONS) + list(registry.SECTIONS))
     kwargs = {}
     for key, value in raw.items():
         if key not in valid:

@@ -53,17 +53,35 @@ class Logger:
         with path.open() as f:
             return list(csv.DictReader(f))
 
+    def row_counts(self) -> dict[str, int]:
+        """Rows in each CSV file now: a checkpoint records them so a resume can cut back to them."""
+        return {path.stem: len(self.read(path.stem)) for path in sorted(self.run_dir.glob("*.csv"))}
+
+    def truncate_rows(self, counts: dict[str, int]) -> None:
+        """On resume, keep the first ``counts[kind]`` rows of each CSV (a file the checkpoint had not
+        seen is emptied): whatever was logged after the checkpoint will be logged again."""
+        for path in self.run_dir.glob("*.csv"):
+            rows = self.read(path.stem)
+            keep = rows[: int(counts.get(path.stem, 0))]
+            if len(keep) != len(rows):
+                self._rewrite(path, rows, keep)
+
+    def _rewrite(self, path: Path, rows: list[dict[str, str]], keep: list[dict[str, str]]) -> None:
+        columns = self._columns.get(path.stem) or list(rows[0])
+        tmp = path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=columns)
+            writer.writeheader()
+            writer.writerows(keep)
+        tmp.replace(path)
+
     def truncate_after(self, frame: int) -> None:
         """On resume, drop rows logged after the checkpoint's frame (they will be produced again)."""
         for path in self.run_dir.glob("*.csv"):
             rows = self.read(path.stem)
             keep = [r for r in rows if int(float(r["frame"])) <= frame]
             if len(keep) != len(rows):
-                columns = self._columns.get(path.stem) or list(rows[0])
-                with path.open("w", newline="") as f:
-                    writer = csv.DictWriter(f, fieldnames=columns)
-                    writer.writeheader()
-                    writer.writerows(keep)
+                self._rewrite(path, rows, keep)
 
     def flush(self) -> None:
         if self._writer is not None:

@@ -1,18 +1,23 @@
-"""Lazy name tables: ``name -> "module:ConfigClass"`` and ``"module:factory"``.
+"""Lazy name tables: ``name -> "module:ConfigClass"`` and ``"module:factory"``, paradigms, sections.
 
 Nothing here imports a simulator or a model: entries are resolved on first use, so optional suites
 (CarRacing, VizDoom, ...) can join by adding one row, and a missing package fails only when asked for.
+A row may also be added at run time (``register``, ``register_paradigm``, ``register_section``), e.g.
+by a plugin or a test, without editing this file. A row's entries are ``"module:attr"`` strings or the
+objects themselves.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from visrep.errors import ConfigError, close_match_hint
 
 # section -> name -> (config class, factory). A section's `name` key picks its row.
-TABLES: dict[str, dict[str, tuple[str, str]]] = {
+TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
     "env": {
         "dmc": ("visrep.envs.dmc:DMCConfig", "visrep.envs.dmc:make_dmc"),
         "fake": ("visrep.envs.fake:FakeConfig", "visrep.envs.fake:make_fake"),
@@ -40,8 +45,72 @@ TABLES: dict[str, dict[str, tuple[str, str]]] = {
 }
 
 
-def resolve(path: str) -> Any:
-    """Import ``"package.module:attr"`` and return the attribute."""
+@dataclass(frozen=True)
+class Paradigm:
+    """One way of training: its loop and the fixed config sections it reads.
+
+    ``run(cfg, run_dir, resume) -> dict`` (a summary with ``frame`` and, if it evaluated, ``eval``);
+    ``sections``: names of ``SECTIONS`` rows every config of this paradigm holds (others appear in
+    a run's config.yaml only when its preset names them).
+    """
+
+    run: str | Callable
+    sections: tuple[str, ...] = ()
+    description: str = ""
+
+
+PARADIGMS: dict[str, Paradigm] = {
+    "off_policy": Paradigm("visrep.train.off_policy:run", ("replay",),
+                           "replay-buffer agents: SAC, DrQ, DrQ-v2, SAC+AE, CURL, SVEA"),
+    "on_policy": Paradigm("visrep.train.on_policy:run", (), "rollout agents: PPO, raw or on a frozen encoder"),
+}
+
+# fixed config sections: name -> "module:ConfigClass" (always the same schema, unlike named sections)
+SECTIONS: dict[str, str | type] = {
+    "replay": "visrep.data.replay:ReplayConfig",
+    "collect": "visrep.train.collect:CollectConfig",
+    "pretrain": "visrep.train.pretrain:PretrainConfig",
+}
+
+
+def register(section: str, name: str, config_class: str | type, factory: str | Callable) -> None:
+    """Add (or replace) a row of a named section's table (env, encoder, agent, objective)."""
+    if section not in TABLES:
+        raise ConfigError(f"unknown registry section '{section}'{close_match_hint(section, TABLES)}; "
+                          f"choose one of: {', '.join(TABLES)}")
+    TABLES[section][name] = (config_class, factory)
+
+
+def register_paradigm(name: str, run: str | Callable, sections: tuple[str, ...] = (),
+                      description: str = "") -> None:
+    """Add (or replace) a paradigm row: ``paradigm=<name>`` in a config then runs ``run``."""
+    unknown = [s for s in sections if s not in SECTIONS]
+    if unknown:
+        raise ConfigError(f"paradigm '{name}' names unknown section '{unknown[0]}'; register it first "
+                          f"(registry.register_section) or choose from: {', '.join(SECTIONS)}")
+    PARADIGMS[name] = Paradigm(run, tuple(sections), description)
+
+
+def register_section(name: str, config_class: str | type) -> None:
+    """Add (or replace) a fixed config section (``cfg.<name>``, schema ``config_class``)."""
+    SECTIONS[name] = config_class
+
+
+def paradigm(name: str) -> Paradigm:
+    if name not in PARADIGMS:
+        raise ConfigError(f"paradigm={name!r} is not valid{close_match_hint(name, PARADIGMS)}; "
+                          f"choose one of: {', '.join(sorted(PARADIGMS))}")
+    return PARADIGMS[name]
+
+
+def section_class(name: str) -> type:
+    return resolve(SECTIONS[name])
+
+
+def resolve(path: str | Any) -> Any:
+    """Import ``"package.module:attr"`` and return the attribute; a non-string entry is itself."""
+    if not isinstance(path, str):
+        return path
     module_name, _, attr = path.partition(":")
     return getattr(importlib.import_module(module_name), attr)
 
@@ -58,7 +127,7 @@ def factory(section: str, name: str) -> Any:
     return resolve(_row(section, name)[1])
 
 
-def _row(section: str, name: str) -> tuple[str, str]:
+def _row(section: str, name: str) -> tuple[Any, Any]:
     table = TABLES[section]
     if name not in table:
         hint = close_match_hint(name, table)

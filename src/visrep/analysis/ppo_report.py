@@ -32,13 +32,12 @@ STUDY_TABLE2 = {
 
 def build_run_agent(run_dir: Path) -> tuple[Any, Any, Any]:
     """(config, agent, eval env) rebuilt from a run dir's config.yaml (untrained weights)."""
-    from visrep.train.on_policy import build
-    from visrep.utils import resolve_device
+    from visrep.train.builders import build_parts
 
-    cfg = rundir.load_run_config(run_dir)
-    env, eval_env, agent, _ = build(cfg, resolve_device("cpu"))
-    env.close()
-    return cfg, agent, eval_env
+    cfg = rundir.load_run_config(run_dir).replace(device="cpu")
+    parts = build_parts(cfg)
+    parts.env.close()
+    return cfg, parts.agent, parts.eval_env
 
 
 def parameter_table(agent: Any) -> dict[str, dict[str, int]]:

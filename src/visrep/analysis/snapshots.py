@@ -122,11 +122,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from visrep.train.builders import build_env
+    from visrep.train.builders import build_eval_env
     from visrep.train.evaluate import episode_seed
 
     cfg, agent, path = load_agent(args.run_dir, args.device)
-    env = build_env(cfg, cfg.seed + 10_000)  # the loop's eval env
+    env = build_eval_env(cfg)  # the loops' eval env
     repeat = int(env.get_wrapper_attr("action_repeat"))
     times = parse_times(args.times) if args.times else None
     if times is None:  # 8 evenly spaced over a 1,000-frame DMC episode

@@ -26,12 +26,13 @@ def main(args: argparse.Namespace) -> int:
     cfg = rundir.load_run_config(args.run_dir)
     episodes = int(options.get("episodes", cfg.eval_episodes or 10))
     seed = int(options.get("seed", cfg.seed))
-    env = build_env(cfg, seed + 20_000)
-    agent = build_agent(cfg, env.observation_space, env.action_space, resolve_device(cfg.device))
+    env = build_env(cfg, seed + 20_000, evaluation=True)  # as the loops' evaluation: no training-only shaping
+    device = resolve_device(cfg.device)
+    agent = build_agent(cfg, env.observation_space, env.action_space, device)
     path = args.checkpoint or checkpoint.latest(args.run_dir)
     if path is None:
         raise checkpoint.CheckpointError(f"{args.run_dir} has no checkpoint to evaluate")
-    state = checkpoint.load(path)
+    state = checkpoint.load(path, map_location=device)
     agent.load_state_dict(state["agent"])
     video = args.run_dir / "eval_video.mp4" if args.video else None
     result = evaluate(agent, env, episodes, seed + 20_000, step=state.get("counters", {}).get("step", 0),

@@ -8,8 +8,6 @@ from pathlib import Path
 
 from visrep import config, registry, rundir
 
-LOOPS = {"off_policy": "visrep.train.off_policy:run", "on_policy": "visrep.train.on_policy:run"}
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("preset", nargs="?", default="quick",
@@ -36,5 +34,6 @@ def main(args: argparse.Namespace) -> int:
 
 
 def run(cfg: config.Config, run_dir: Path, resume: bool = False) -> dict:
-    return registry.resolve(LOOPS[cfg.paradigm])(cfg, run_dir, resume=resume)
+    """Run ``cfg``'s paradigm (a row of ``registry.PARADIGMS``) in ``run_dir``."""
+    return registry.resolve(registry.paradigm(cfg.paradigm).run)(cfg, run_dir, resume=resume)
 

@@ -9,12 +9,23 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from visrep.types import Batch
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """The ``replay`` config section of the off-policy paradigm."""
+
+    capacity: int = 100_000  # transitions
+    n_step: int = 1
+    gamma: float = 0.99
+
 
 # Rejection rounds before drawing the still-unready leftovers straight from the ready set.
 _MAX_REJECTION_ROUNDS = 8

@@ -1,6 +1,14 @@
-"""Build the parts a config names: env, encoder, objective, agent. Wiring only."""
+"""The composition root: every paradigm, ``visrep eval`` and the analyses build their parts here.
+
+Env, encoder (its ``checkpoint`` loaded and ``freeze`` applied for every encoder), objective, agent and
+replay buffer come from the config's sections through ``visrep.registry``; sizes known only at run
+time (observation shape, action space) are passed on as arguments. Wiring only.
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -8,28 +16,95 @@ import torch
 from visrep import registry
 from visrep.config import Config
 
+EVAL_SEED_OFFSET = 10_000  # evaluation episodes never share a seed with training ones
 
-def build_env(cfg: Config, seed: int):
+
+def env_config(env_cfg: Any, evaluation: bool = False) -> Any:
+    """The env section, or for evaluation its ``for_eval()`` (training-only shaping and early cuts
+    stripped) where the env defines one."""
+    return env_cfg.for_eval() if evaluation and hasattr(env_cfg, "for_eval") else env_cfg
+
+
+def build_env(cfg: Config, seed: int, evaluation: bool = False):
+    """The env ``cfg.env`` names; ``evaluation=True`` gives the one evaluation uses (``env_config``)."""
     from visrep.envs import make_env
 
-    return make_env(cfg.env, seed)
+    return make_env(env_config(cfg.env, evaluation), seed)
+
+
+def build_eval_env(cfg: Config, seed: int | None = None):
+    """The evaluation env of a run: ``for_eval()`` config, seed ``cfg.seed + EVAL_SEED_OFFSET``."""
+    return build_env(cfg, cfg.seed + EVAL_SEED_OFFSET if seed is None else seed, evaluation=True)
 
 
 def build_encoder(cfg: Config, obs_shape: tuple):
     from visrep.encoders import make_encoder
 
-    return make_encoder(cfg.encoder, obs_shape)
+    return make_encoder(cfg.encoder, tuple(obs_shape))
+
+
+def action_spec(action_space) -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) of one action as the replay buffer stores it: Box -> (A,) float32,
+    Discrete -> () int64."""
+    from gymnasium import spaces
+
+    if isinstance(action_space, spaces.Discrete):
+        return (), np.dtype(np.int64)
+    return tuple(int(d) for d in action_space.shape), np.dtype(np.float32)
 
 
 def build_agent(cfg: Config, obs_space, action_space, device: torch.device):
-    """Encoder -> optional objective -> agent, composed as the config says."""
-    obs_shape = tuple(obs_space.shape)
+    """Encoder -> optional objective -> agent, composed as the config says.
+
+    ``obs_space``: the env's observation space, or just its shape (a tuple).
+    """
+    obs_shape = tuple(obs_space) if isinstance(obs_space, tuple) else tuple(obs_space.shape)
     encoder = build_encoder(cfg, obs_shape)
     action_shape = tuple(action_space.shape) if action_space.shape else (int(action_space.n),)
     objective = registry.factory("objective", cfg.objective.name)(cfg.objective, encoder, obs_shape, action_shape)
     make_agent = registry.factory("agent", cfg.agent.name)
     return make_agent(cfg.agent, encoder, obs_shape, action_space, device, objective=objective,
                       precision=cfg.precision, channels_last=cfg.channels_last)
+
+
+def build_replay(cfg: Config, env):
+    """The replay buffer for ``env``'s observations and actions, sized by ``cfg.replay``."""
+    from visrep.data.replay import ReplayBuffer
+
+    frame_stack = int(env.get_wrapper_attr("frame_stack"))
+    obs_space = env.observation_space
+    action_shape, action_dtype = action_spec(env.action_space)
+    return ReplayBuffer(cfg.replay.capacity, frame_shape(obs_space.shape, frame_stack), frame_stack, action_shape,
+                        n_step=cfg.replay.n_step, gamma=cfg.replay.gamma, frame_dtype=obs_space.dtype,
+                        action_dtype=action_dtype, seed=cfg.seed)
+
+
+@dataclass
+class Parts:
+    """What a training loop runs on: train env, eval env, agent, device, and the env's frame facts."""
+
+    env: Any
+    eval_env: Any
+    agent: Any
+    device: torch.device
+    action_repeat: int
+    frame_stack: int
+
+    def close(self) -> None:
+        for env in (self.env, self.eval_env):
+            env.close()
+
+
+def build_parts(cfg: Config) -> Parts:
+    """Train env (seed ``cfg.seed``), eval env (``build_eval_env``) and agent for ``cfg``."""
+    from visrep.utils import resolve_device
+
+    device = resolve_device(cfg.device)
+    env = build_env(cfg, cfg.seed)
+    eval_env = build_eval_env(cfg)
+    agent = build_agent(cfg, env.observation_space, env.action_space, device)
+    return Parts(env, eval_env, agent, device, int(env.get_wrapper_attr("action_repeat")),
+                 int(env.get_wrapper_attr("frame_stack")))
 
 
 def frame_shape(obs_shape: tuple, frame_stack: int) -> tuple:
@@ -40,5 +115,10 @@ def frame_shape(obs_shape: tuple, frame_stack: int) -> tuple:
 
 
 def random_action(rng: np.random.Generator, action_space) -> np.ndarray:
+    """A uniform random action (the seed phase): in a Box's bounds, or one of a Discrete's ``n``."""
+    from gymnasium import spaces
+
+    if isinstance(action_space, spaces.Discrete):
+        return np.asarray(int(action_space.start) + int(rng.integers(int(action_space.n))), dtype=np.int64)
     low, high = action_space.low, action_space.high
     return rng.uniform(low, high).astype(action_space.dtype)

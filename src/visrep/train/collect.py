@@ -76,18 +76,15 @@ def load_policy(file: Path, obs_shape: tuple, action_space: Any) -> Any:
     best.pt)."""
     import torch
 
-    from visrep import registry, rundir
-    from visrep.encoders.pretrained import build_encoder
+    from visrep import rundir
+    from visrep.train.builders import build_agent
 
     run_dir = file.parent if file.name == "best.pt" else file.parent.parent
     run_cfg = rundir.load_run_config(run_dir)
-    encoder_cfg = run_cfg.encoder
-    if hasattr(encoder_cfg, "checkpoint"):  # the run's weights include the encoder: no file needed
-        encoder_cfg = dataclasses.replace(encoder_cfg, checkpoint="")
-    encoder = build_encoder(encoder_cfg, obs_shape)
-    agent = registry.factory("agent", run_cfg.agent.name)(
-        run_cfg.agent, encoder, obs_shape, action_space, "cpu"
-    )
+    if hasattr(run_cfg.encoder, "checkpoint"):  # the run's weights include the encoder: no file needed
+        run_cfg = run_cfg.with_section("encoder", dataclasses.replace(run_cfg.encoder, checkpoint=""))
+    agent = build_agent(run_cfg.replace(precision="fp32", channels_last=False), obs_shape, action_space,
+                        torch.device("cpu"))
     state = torch.load(file, map_location="cpu", weights_only=True)["agent"]
     for name, module in agent.parts().items():
         module.load_state_dict(state[name])
@@ -125,7 +122,7 @@ def record_episode(
 def collect(cfg: Any) -> Any:
     """Record ``cfg.collect.episodes`` episodes into a ``FrameDataset`` (not yet saved)."""
     from visrep.data.datasets import DatasetWriter
-    from visrep.train.on_policy import make_env
+    from visrep.envs import make_env
 
     c = cfg.collect
     raw_cfg, skip, stack = raw_env_config(cfg.env)
