@@ -68,6 +68,22 @@ def test_decoder_architecture_follows_the_appendix():
     assert [d.out_channels for d in deconvs] == [32, 32, 32, 3]
 
 
+def test_decoder_deconvs_are_delta_orthogonal():
+    """SAC-AE ``weight_init`` on deconvs (encoders.base.delta_orthogonal_init_, the one copy): every tap
+    but the centre is zero, the centre (in, out) slice is orthogonal with the ReLU gain, biases zero."""
+    rae = make_rae(RAEConfig(), tiny_encoder(), OBS_SHAPE, (2,))
+    deconvs = [m for m in rae.decoder.modules() if isinstance(m, nn.ConvTranspose2d)]
+    gain = nn.init.calculate_gain("relu")
+    for deconv in deconvs:
+        weight = deconv.weight.detach().clone()
+        centre = weight[:, :, 1, 1].clone()
+        weight[:, :, 1, 1] = 0
+        assert weight.abs().sum() == 0 and deconv.bias.abs().sum() == 0
+        rows, cols = centre.shape
+        gram = centre @ centre.T if rows <= cols else centre.T @ centre
+        torch.testing.assert_close(gram, gain**2 * torch.eye(min(rows, cols)), atol=1e-5, rtol=0)
+
+
 def test_latest_frame_is_the_last_channels():
     obs = torch.arange(9).view(1, 9, 1, 1)
     assert latest_frame(obs, 3).flatten().tolist() == [6, 7, 8]

@@ -128,12 +128,12 @@ def orthogonal_init_(module: nn.Module) -> None:
 
 
 def delta_orthogonal_init_(module: nn.Module) -> None:
-    """Conv2d: zero kernel except an orthogonal centre tap, gain relu; zero bias.
+    """Conv2d / ConvTranspose2d: zero kernel except an orthogonal centre tap, gain relu; zero bias.
 
     Delta-orthogonal initialisation (Xiao et al. 2018, arXiv:1806.05393) as used by SAC-AE / DrQ
-    ``weight_init``; Linear layers get ``orthogonal_init_``.
+    ``weight_init`` (which treats the RAE decoder's deconvs like convs); Linear layers get ``orthogonal_init_``.
     """
-    if isinstance(module, nn.Conv2d):
+    if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
         assert module.kernel_size[0] == module.kernel_size[1], module.kernel_size
         with torch.no_grad():
             module.weight.zero_()

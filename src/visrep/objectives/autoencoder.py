@@ -14,7 +14,7 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
-from visrep.encoders.base import orthogonal_init_
+from visrep.encoders.base import delta_orthogonal_init_
 from visrep.objectives.base import Objective
 from visrep.objectives.joint_functional import latest_frame, rae_loss_terms, rae_target
 from visrep.types import Batch
@@ -43,19 +43,6 @@ class RAEConfig:
             raise ValueError(f"objective.kernel={self.kernel} must be odd")
         if not 1 <= self.target_bits <= 8:
             raise ValueError(f"objective.target_bits={self.target_bits} must be in [1, 8]")
-
-
-def delta_orthogonal_init_(module: nn.Module) -> None:
-    """ConvTranspose2d: zero kernel except an orthogonal centre tap (gain relu), zero bias; Linear:
-    orthogonal (SAC-AE ``weight_init``, which treats deconvs like convs)."""
-    if isinstance(module, nn.ConvTranspose2d):
-        with torch.no_grad():
-            module.weight.zero_()
-            mid = module.kernel_size[0] // 2
-            nn.init.orthogonal_(module.weight[:, :, mid, mid], nn.init.calculate_gain("relu"))
-            module.bias.zero_()
-    else:
-        orthogonal_init_(module)
 
 
 def start_size(out: int, layers: int, kernel: int) -> tuple[int, int]:
