@@ -155,11 +155,65 @@ def test_pixel_update_trains_encoder_and_state_dict_round_trip():
 
 
 def test_discrete_policy_acts_and_updates():
-    agent = _state_agent(PPOConfig(epochs=1, batch_size=2), action_space=spaces.Discrete(3))
-    stored = agent.store(np.zeros(2, np.float32))
-    action, sample, log_prob = agent.explore(stored)
-    assert action in (0, 1, 2) and log_prob <= 0
-    assert agent.act(np.zeros(2, np.float32), 0, eval_mode=True) in (0, 1, 2)
+    """A rollout where action 0 pays 1 and the others 0: an update moves actor and critic, raises
+    the probability of action 0 and fits the critic toward the returns."""
+    torch.manual_seed(0)
+    agent = make_ppo(PPOConfig(epochs=4, batch_size=8, lr=0.01), IdentityEncoder((2,)), (2,), spaces.Discrete(3), "cpu")
+    assert agent.action_shape == () and agent.action_dtype == np.int64
+    obs = np.random.default_rng(0).normal(size=(24, 2)).astype(np.float32)
+    buffer = RolloutBuffer(24, agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype)
+    for t in range(24):
+        stored = agent.store(obs[t])
+        action, sample, log_prob = agent.explore(stored)
+        assert action in (0, 1, 2) and log_prob <= 0
+        buffer.add(stored, np.int64(t % 3), math.log(1 / 3), float(t % 3 == 0), False, t == 23, obs[(t + 1) % 24])
+    assert agent.act(obs[0], 0, eval_mode=True) in (0, 1, 2)
+    rollout = buffer.tensors()
+    z = torch.as_tensor(obs)
+    with torch.no_grad():
+        p0_before = torch.softmax(agent.actor(z), -1)[:, 0].mean().item()
+    actor_before = [p.detach().clone() for p in agent.actor.parameters()]
+    critic_before = [p.detach().clone() for p in agent.critic.parameters()]
+    metrics = agent.update(rollout, step=24)
+    assert all(math.isfinite(v) for v in metrics.values()), metrics
+    assert all(not torch.equal(a, p) for a, p in zip(actor_before, agent.actor.parameters()))
+    assert all(not torch.equal(a, p) for a, p in zip(critic_before, agent.critic.parameters()))
+    with torch.no_grad():
+        p0_after = torch.softmax(agent.actor(z), -1)[:, 0].mean().item()
+    assert p0_after > p0_before + 0.02, (p0_before, p0_after)
+
+
+class _BatchNormEncoder(torch.nn.Module):
+    """States through a BatchNorm1d; records the mode of every forward pass."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.repr_dim, self.norm, self.modes = dim, torch.nn.BatchNorm1d(dim), []
+
+    def forward(self, obs):
+        self.modes.append(self.training)
+        return self.norm(obs.float())
+
+
+def test_acting_and_value_targets_run_batchnorm_in_eval_mode_updates_in_train_mode():
+    encoder = _BatchNormEncoder(2)
+    agent = make_ppo(PPOConfig(epochs=2, batch_size=4), encoder, (2,), spaces.Box(-1.0, 1.0, (1,), np.float32), "cpu")
+    obs = np.random.default_rng(0).normal(3.0, 2.0, size=(8, 2)).astype(np.float32)
+    for x in obs:  # batch-size-1 acting: in train mode BatchNorm would raise, or corrupt its statistics
+        agent.act(x, 0, eval_mode=True)
+        agent.act(x, 0, eval_mode=False)
+        agent.explore(agent.store(x))
+    assert encoder.modes and not any(encoder.modes), encoder.modes
+    assert encoder.training  # restored after acting
+    assert int(encoder.norm.num_batches_tracked) == 0
+    torch.testing.assert_close(encoder.norm.running_mean, torch.zeros(2))
+    encoder.modes.clear()
+    rollout = _rollout(agent, obs, [1.0] * 8, [False] * 8, [False] * 7 + [True], obs)
+    agent.update(rollout, step=8)
+    # value targets first (all 8 observations, then the final one), in eval mode; then 2 epochs x 2 minibatches
+    assert encoder.modes == [False, False, True, True, True, True], encoder.modes
+    assert int(encoder.norm.num_batches_tracked) == 4 and encoder.training
+    assert encoder.norm.running_mean.min() > 0.1  # the statistics moved toward the data's mean of 3
 
 
 class _ShapedToy(gymnasium.Wrapper):

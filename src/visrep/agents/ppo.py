@@ -13,7 +13,6 @@ from typing import Literal
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from gymnasium import spaces
 from torch import Tensor, nn
 
@@ -24,6 +23,9 @@ from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate:
     beta_entropy,
     beta_log_prob,
     clipped_surrogate,
+    evaluation_mode,
+    normalized_advantage,
+    ppo_loss,
 )
 from visrep.agents.targets import gae
 from visrep.encoders.pretrained import encoder_frozen
@@ -135,7 +137,7 @@ class PPOAgent:
         """What the rollout keeps for ``obs`` (one observation): a copy, or its frozen features."""
         if not self.frozen:
             return np.asarray(obs)
-        with autocast(self.device, self.precision):
+        with evaluation_mode(self.encoder), autocast(self.device, self.precision):
             z = self.encoder(self._obs_tensor(obs[None]))
         return z.float()[0].cpu().numpy()
 
@@ -151,7 +153,8 @@ class PPOAgent:
     @torch.no_grad()
     def explore(self, stored: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Sample from the policy on one stored observation -> (env action, sample, log-prob)."""
-        z = self.features(torch.as_tensor(stored[None], device=self.device))
+        with evaluation_mode(self.encoder):  # one observation: BatchNorm uses its running statistics
+            z = self.features(torch.as_tensor(stored[None], device=self.device))
         if self.discrete:
             dist = torch.distributions.Categorical(logits=self._policy(z))
             sample = dist.sample()
@@ -171,7 +174,8 @@ class PPOAgent:
         stored = self.store(obs)
         if not eval_mode:
             return self.explore(stored)[0]
-        z = self.features(torch.as_tensor(stored[None], device=self.device))
+        with evaluation_mode(self.encoder):
+            z = self.features(torch.as_tensor(stored[None], device=self.device))
         if self.discrete:
             return self._policy(z).argmax(-1).cpu().numpy()[0]
         alpha, beta = self._policy(z)
@@ -180,17 +184,18 @@ class PPOAgent:
     # ------------------------------------------------------------ learning
     @torch.no_grad()
     def values(self, stored: Tensor, chunk: int = 512) -> Tensor:
-        """V of stored observations (N, ...) -> (N,), in chunks to bound activation memory."""
-        return (
-            torch.cat(
+        """V of stored observations (N, ...) -> (N,), in chunks to bound activation memory.
+
+        A target pass: the encoder runs in eval mode (running statistics, none updated)."""
+        if not len(stored):
+            return torch.zeros(0)
+        with evaluation_mode(self.encoder):
+            return torch.cat(
                 [
                     self._value(self.features(stored[i : i + chunk].to(self.device)))
                     for i in range(0, len(stored), chunk)
                 ]
             )
-            if len(stored)
-            else torch.zeros(0)
-        )
 
     def advantages(self, rollout: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """TD(0) (gae_lambda=0, the study) or GAE advantages and value targets, both (T,)."""
@@ -209,21 +214,29 @@ class PPOAgent:
         )
 
     def update(self, rollout: dict[str, Tensor], step: int) -> dict[str, float]:
-        """Epochs of shuffled minibatches over one rollout (``RolloutBuffer.tensors()``)."""
+        """Epochs of shuffled minibatches over one rollout (``RolloutBuffer.tensors()``).
+
+        Advantages come from eval-mode value passes; the minibatch steps run the encoder in train
+        mode (a frozen encoder stays in eval mode)."""
         cfg = self.cfg
         advantage, target = self.advantages(rollout)
         if cfg.normalize_advantage:
-            advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+            advantage = normalized_advantage(advantage)
         totals: dict[str, float] = {}
         n_batches = 0
-        for _ in range(cfg.epochs):
-            for idx in torch.randperm(len(advantage)).split(cfg.batch_size):
-                metrics = self._minibatch(
-                    rollout, idx, advantage[idx.to(self.device)], target[idx.to(self.device)]
-                )
-                for key, value in metrics.items():
-                    totals[key] = totals.get(key, 0.0) + value
-                n_batches += 1
+        was_training = self.encoder.training
+        self.encoder.train(not self.frozen)
+        try:
+            for _ in range(cfg.epochs):
+                for idx in torch.randperm(len(advantage)).split(cfg.batch_size):
+                    metrics = self._minibatch(
+                        rollout, idx, advantage[idx.to(self.device)], target[idx.to(self.device)]
+                    )
+                    for key, value in metrics.items():
+                        totals[key] = totals.get(key, 0.0) + value
+                    n_batches += 1
+        finally:
+            self.encoder.train(was_training)
         out = {k: v / n_batches for k, v in totals.items()}
         out["ppo/value_target"] = float(target.mean())
         out["ppo/advantage"] = float(advantage.mean())
@@ -237,15 +250,10 @@ class PPOAgent:
         action = rollout["action"][idx].to(self.device)
         z = self.features(stored)
         log_prob, entropy = self.log_prob_entropy(z, action)
-        policy_loss, clip_frac, approx_kl = clipped_surrogate(
-            log_prob, rollout["log_prob"][idx].to(self.device), advantage, cfg.clip
-        )
-        value = self._value(z)
-        value_loss = (F.smooth_l1_loss if cfg.value_loss == "smooth_l1" else F.mse_loss)(
-            value, target
-        )
+        old_log_prob = rollout["log_prob"][idx].to(self.device)
         # Schulman et al. 2017, Eq. 9 (value loss and entropy bonus added to the surrogate)
-        loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy.mean()
+        loss, terms = ppo_loss(log_prob, old_log_prob, advantage, self._value(z), target, entropy,
+                               cfg.clip, cfg.value_coef, cfg.entropy_coef, cfg.value_loss)
         metrics = {}
         if self.objective is not None and not self.frozen:
             with autocast(self.device, self.precision):  # objectives return fp32 losses
@@ -266,11 +274,7 @@ class PPOAgent:
             self.objective_optimizer.step()
             self.objective.after_update(self.encoder)
         return {
-            "ppo/policy_loss": policy_loss.item(),
-            "ppo/value_loss": value_loss.item(),
-            "ppo/entropy": entropy.mean().item(),
-            "ppo/clip_fraction": clip_frac.item(),
-            "ppo/approx_kl": approx_kl.item(),
+            **{f"ppo/{name}": term.item() for name, term in terms.items()},
             "ppo/loss": loss.item(),
             **metrics,
         }

@@ -6,6 +6,9 @@ Split from ``agents/ppo.py`` (the agent and its update); tested against hand val
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -44,6 +47,53 @@ def clipped_surrogate(
         clip_frac = ((ratio - 1.0).abs() > clip).float().mean()
         approx_kl = ((ratio - 1.0) - (log_prob - old_log_prob)).mean()  # Schulman's k3 estimator
     return loss, clip_frac, approx_kl
+
+
+def ppo_loss(
+    log_prob: Tensor,
+    old_log_prob: Tensor,
+    advantage: Tensor,
+    value: Tensor,
+    target: Tensor,
+    entropy: Tensor,
+    clip: float,
+    value_coef: float,
+    entropy_coef: float,
+    value_loss: str = "smooth_l1",
+) -> tuple[Tensor, dict[str, Tensor]]:
+    """PPO's combined loss, Schulman et al. 2017 Eq. 9 (signs for minimisation):
+    clipped surrogate + value_coef * value loss - entropy_coef * mean entropy.
+
+    All inputs (B,). ``value_loss``: "smooth_l1" (Huber, delta 1, the public baseline) or "mse".
+    Returns (loss scalar, terms: policy_loss, value_loss, entropy, clip_fraction, approx_kl).
+    """
+    policy_loss, clip_frac, approx_kl = clipped_surrogate(log_prob, old_log_prob, advantage, clip)
+    regression = F.smooth_l1_loss if value_loss == "smooth_l1" else F.mse_loss
+    v_loss = regression(value, target)
+    mean_entropy = entropy.mean()
+    loss = policy_loss + value_coef * v_loss - entropy_coef * mean_entropy
+    terms = {"policy_loss": policy_loss, "value_loss": v_loss, "entropy": mean_entropy,
+             "clip_fraction": clip_frac, "approx_kl": approx_kl}
+    return loss, terms
+
+
+def normalized_advantage(advantage: Tensor, eps: float = 1e-8) -> Tensor:
+    """(A - mean A) / (std A + eps) over the whole rollout (T,), unbiased std as the public baselines."""
+    return (advantage - advantage.mean()) / (advantage.std() + eps)
+
+
+@contextmanager
+def evaluation_mode(module: nn.Module) -> Iterator[None]:
+    """Run ``module`` in eval mode inside the block, then restore its own mode.
+
+    Acting and target passes see one observation or no gradient: a BatchNorm encoder must use its
+    running statistics there, not update them from a batch of one (the heavy-encoder papers' rule)."""
+    was_training = module.training
+    module.eval()
+    try:
+        yield
+    finally:
+        module.train(was_training)
 
 
 # ---------------------------------------------------------------- networks
