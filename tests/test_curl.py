@@ -3,6 +3,7 @@ moves by tau only and never by gradient, gradient flow inside a SAC update."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
@@ -17,9 +18,11 @@ from joint_helpers import (
     tiny_encoder,
     update_checking_actor,
 )
+from visrep import augment
 from visrep.objectives.curl import CURLConfig, make_curl
 from visrep.objectives.functional import info_nce
 from visrep.objectives.joint_functional import curl_logits
+from visrep.ops import soft_update_
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -56,6 +59,37 @@ def test_curl_loss_matches_a_hand_computation():
     expected = -torch.log_softmax(logits, dim=1).diagonal().mean()
     assert loss.item() == pytest.approx(expected.item(), rel=1e-5)
     assert 0.0 <= metrics["curl/accuracy"] <= 1.0
+
+
+def test_curl_builds_its_own_views_from_the_raw_batch():
+    """Without z the objective encodes an anchor view it builds; with augment=none that view is obs,
+    so the loss equals the one-pass loss on the reused z. With shift, each view is a fresh draw of
+    ``augment.build`` (the agents' builder)."""
+    encoder = tiny_encoder()
+    plain = make_curl(CURLConfig(augment="none"), encoder, OBS_SHAPE, (2,))
+    batch = tiny_batch()
+    own, _ = plain.loss(encoder, batch)
+    reused, _ = plain.loss(encoder, batch, z=encoder(batch.obs))
+    assert torch.equal(own, reused)
+    shifted = make_curl(CURLConfig(augment="shift", augment_pad=2), encoder, OBS_SHAPE, (2,))
+    torch.manual_seed(5)
+    first = shifted.view(batch.obs)
+    torch.manual_seed(5)
+    assert torch.equal(first, augment.random_shift(batch.obs, pad=2))
+    assert not torch.equal(shifted.view(batch.obs), shifted.view(batch.obs))
+    assert first.shape == batch.obs.shape and first.dtype == torch.uint8
+
+
+def test_key_encoder_update_is_the_shared_ema():
+    encoder = tiny_encoder()
+    curl = make_curl(CURLConfig(tau=0.05), encoder, OBS_SHAPE, (2,))
+    with torch.no_grad():
+        for p in encoder.parameters():
+            p.add_(1.0)
+    expected = copy.deepcopy(curl.key_encoder)
+    soft_update_(expected, encoder, 0.05)
+    curl.after_update(encoder)
+    assert same_params(curl.key_encoder, clone_params(expected))
 
 
 def test_key_encoder_moves_by_tau_only():

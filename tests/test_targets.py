@@ -13,6 +13,20 @@ def test_soft_update_moves_by_tau_exactly():
         torch.testing.assert_close(t, 0.9 * b + 0.1 * s.detach())
 
 
+def test_soft_update_is_the_one_ema_tau_weighs_the_source_and_buffers_are_copied():
+    from visrep import ops
+
+    assert soft_update_ is ops.soft_update_  # agents and objectives (CURL's key encoder) share it
+    source, target = nn.BatchNorm1d(2), nn.BatchNorm1d(2)
+    with torch.no_grad():
+        source.weight.fill_(3.0)
+        target.weight.fill_(1.0)
+        source.running_mean.fill_(5.0)
+    ops.soft_update_(target, source, 0.25)
+    torch.testing.assert_close(target.weight, torch.full((2,), 0.75 * 1.0 + 0.25 * 3.0))
+    assert target.running_mean.eq(5.0).all()  # buffers are copied, not averaged
+
+
 def test_td_target():
     out = td_target(torch.tensor([[1.0]]), torch.tensor([[0.81]]), torch.tensor([[10.0]]))
     assert out.item() == pytest.approx(9.1)
