@@ -88,8 +88,10 @@ def agent_augment(name: str, pad: int, inputs: accel.InputPath | None = None):
 
 
 def optimizer_params(optimizers: list) -> list[Tensor]:
-    """The parameters of these optimizers (None entries skipped), in order."""
-    return [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]]
+    """The parameters of these optimizers (None entries skipped) that take a gradient now (a frozen
+    encoder's do not), in order."""
+    return [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]
+            if p.requires_grad]
 
 
 class SAC:
