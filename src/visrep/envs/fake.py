@@ -33,6 +33,7 @@ class FakeConfig:
     action_dim: int = 1  # d: dimensions of p, g and the action
     episode_steps: int = 50  # env frames (action repeat included) before the time limit
     terminate_on_goal: bool = False  # end the episode (terminated) when ||p - g|| < GOAL_RADIUS
+    discrete: bool = False  # Discrete(2d + 1) actions: 0 stays, 2i + 1 / 2i + 2 move +1 / -1 along axis i
 
     def __post_init__(self) -> None:
         if self.size < 4:
@@ -80,7 +81,10 @@ class FakeEnv(gymnasium.Env):
         self.cfg = cfg
         self.render_mode = "rgb_array"
         d = cfg.action_dim
-        self.action_space = spaces.Box(-1.0, 1.0, (d,), np.float32)
+        if cfg.discrete:
+            self.action_space = spaces.Discrete(2 * d + 1)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, (d,), np.float32)
         if cfg.from_pixels:
             self.observation_space = spaces.Box(0, 255, (3, cfg.size, cfg.size), np.uint8)
         else:
@@ -104,7 +108,8 @@ class FakeEnv(gymnasium.Env):
         return self._observe(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        unit = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        unit = self._discrete_move(action) if self.cfg.discrete else \
+            np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
         self._position = np.clip(self._position + STEP_SCALE * unit, -1.0, 1.0)
         self._steps += 1
         distance = float(np.linalg.norm(self._position - self._goal))
@@ -114,6 +119,16 @@ class FakeEnv(gymnasium.Env):
             reward += GOAL_BONUS
         truncated = not terminated and self._steps >= self.cfg.episode_steps
         return self._observe(), reward, terminated, truncated, {"distance": distance}
+
+    def _discrete_move(self, action) -> np.ndarray:
+        """Discrete action index -> unit move: 0 none, 2i + 1 -> +e_i, 2i + 2 -> -e_i."""
+        index = int(np.asarray(action).reshape(()))
+        if not 0 <= index <= 2 * self.cfg.action_dim:
+            raise ValueError(f"action {index} is outside Discrete({2 * self.cfg.action_dim + 1})")
+        unit = np.zeros(self.cfg.action_dim)
+        if index:
+            unit[(index - 1) // 2] = 1.0 if index % 2 else -1.0
+        return unit
 
     def render(self) -> np.ndarray:
         """The current frame, ``uint8 (size, size, 3)`` RGB (red: position, green: goal)."""
