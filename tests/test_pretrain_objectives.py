@@ -190,3 +190,127 @@ def test_pretrain_resume_equals_an_uninterrupted_run(tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
     strip = [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(straight / "train.csv")]
     assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(parted / "train.csv")]
+
+
+def test_info_nce_forms_differ_by_log_k_only():
+    scores = torch.randn(2, 3, 3, generator=torch.Generator().manual_seed(0))
+    plain = Fn.info_nce(scores, subtract_log_k=False)  # CURL's form: the cross-entropy
+    rows = torch.nn.functional.cross_entropy(scores.reshape(6, 3), torch.tensor([0, 1, 2, 0, 1, 2]))
+    assert plain.item() == pytest.approx(rows.item(), rel=1e-6)
+    assert (plain - Fn.info_nce(scores, subtract_log_k=True)).item() == pytest.approx(math.log(3), rel=1e-6)
+
+
+def test_schedule_factor_warmup_then_cosine_by_hand():
+    from visrep.optim import schedule_factor
+
+    cosine = [schedule_factor(step, 10, 2, "cosine") for step in range(10)]
+    assert cosine[:2] == [0.5, 1.0]  # (step + 1) / warmup
+    assert cosine[2] == 1.0 and cosine[6] == pytest.approx(0.5)  # half-way through the 8 cosine steps
+    assert cosine[9] == pytest.approx(0.5 * (1 + math.cos(math.pi * 7 / 8)))
+    assert [schedule_factor(s, 10, 2, "constant") for s in (0, 1, 5)] == [0.5, 1.0, 1.0]
+
+
+def test_adam_adds_weight_decay_to_the_gradient_adamw_decouples_it():
+    from visrep.optim import make_optimizer
+
+    def one_step(name: str) -> float:
+        weight = torch.ones(1, requires_grad=True)
+        opt = make_optimizer(name, [weight], lr=0.1, weight_decay=0.5)
+        weight.grad = torch.zeros(1)
+        opt.step()
+        return weight.item()
+
+    assert one_step("adamw") == pytest.approx(1 - 0.1 * 0.5)  # w <- w (1 - lr wd), a zero Adam step
+    assert one_step("adam") == pytest.approx(1 - 0.1, rel=1e-6)  # gradient wd * w: Adam's first step is lr
+
+
+def test_unknown_optimizer_or_schedule_is_refused_in_one_line():
+    from visrep.optim import make_optimizer, make_schedule
+
+    with pytest.raises(config.ConfigError, match="choose one of: adam, adamw") as err:
+        config.from_dict({"pretrain": {"optimizer": "sgd"}})
+    assert "\n" not in str(err.value)
+    with pytest.raises(config.ConfigError, match="constant, cosine"):
+        config.from_dict({"pretrain": {"schedule": "linear"}})
+    with pytest.raises(config.ConfigError, match=r"unknown optimizer 'adamv' \(did you mean 'adam"):
+        make_optimizer("adamv", [torch.zeros(1, requires_grad=True)], 1e-3)
+    with pytest.raises(config.ConfigError, match="unknown schedule 'cosin'"):
+        make_schedule(torch.optim.Adam([torch.zeros(1, requires_grad=True)]), "cosin", 10)
+
+
+class _Scaled(torch.nn.Module):
+    """A test objective: loss = scale * sum(encoder(obs)) (scale NaN: a diverged loss)."""
+
+    def __init__(self, scale: float):
+        super().__init__()
+        self.scale, self.updates = scale, 0
+
+    def loss(self, encoder, batch, z=None):
+        z = encoder(batch.obs.float()) if z is None else z
+        loss = self.scale * z.sum()
+        return loss, {"scaled/loss": loss.item()}
+
+    def after_update(self, encoder):
+        self.updates += 1
+
+
+def test_objective_step_guards_before_backward_and_clips():
+    from visrep.errors import NonFiniteLoss
+    from visrep.objectives.step import objective_step
+
+    batch = Batch(torch.ones(2, 3), torch.zeros(2, 1), torch.zeros(2, 1), torch.ones(2, 1), torch.ones(2, 3))
+    encoder = torch.nn.Linear(3, 2)
+    before = [p.detach().clone() for p in encoder.parameters()]
+    opt = torch.optim.SGD(encoder.parameters(), lr=1.0)
+    nan = _Scaled(float("nan"))
+    with pytest.raises(NonFiniteLoss, match="pretrain/loss = nan at iteration 3"):
+        objective_step(nan, encoder, batch, [opt, None], name="pretrain/loss", where="iteration 3")
+    assert all(p.grad is None for p in encoder.parameters()) and nan.updates == 0  # no backward, no step
+    assert all(torch.equal(a, b) for a, b in zip(before, encoder.parameters()))
+    objective = _Scaled(10.0)
+    metrics = objective_step(objective, encoder, batch, [opt], grad_clip=1.0)
+    grads = torch.cat([p.grad.flatten() for p in encoder.parameters()])
+    assert grads.norm().item() == pytest.approx(1.0, rel=1e-5)  # clipped from 10 * sqrt(2 * (4 + 1) + ...)
+    assert metrics["loss"] == pytest.approx(metrics["scaled/loss"]) and objective.updates == 1
+    moved = torch.cat([(b - p).flatten() for b, p in zip(before, encoder.parameters())])
+    torch.testing.assert_close(moved, grads)  # SGD lr 1 took the clipped gradient
+
+
+def test_pretrain_cosine_adamw_resume_equals_an_uninterrupted_run(tmp_path):
+    import shutil
+
+    from visrep import checkpoint
+    from visrep.log import read_csv
+    from visrep.train.pretrain import pretrain
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(2)
+    writer = DatasetWriter({"frame_skip": 1, "frame_stack": 2})
+    writer.add_episode(rng.integers(0, 255, (10, 1, 96, 96), dtype=np.uint8),
+                       rng.random((10, 3)).astype(np.float32), np.zeros(10, np.float32))
+    data = writer.dataset().save(tmp_path / "d.npz")
+    cfg = config.from_dict({
+        "encoder": {"name": "conv6", "channels": [4, 4, 4, 4, 4, 4], "final_relu": False},
+        "objective": {"name": "vae", "beta_anneal_epochs": 3},
+        "pretrain": {"dataset": str(data), "epochs": 4, "batch_size": 4, "checkpoint_every_epochs": 2,
+                     "figures": False, "optimizer": "adamw", "weight_decay": 0.05, "schedule": "cosine",
+                     "warmup_epochs": 1, "lr": 1e-3},
+        "progress": False, "tensorboard": False, "seed": 3})
+    straight = tmp_path / "straight"
+    straight.mkdir()
+    pretrain(cfg, straight)  # 8 iterations, checkpoints at 4 and 8
+    parted = tmp_path / "parted"
+    shutil.copytree(straight, parted)
+    checkpoint.latest(parted).unlink()  # as if stopped at iteration 4 of the same 8
+    middle = torch.load(checkpoint.latest(parted), weights_only=True)
+    assert [s["last_epoch"] for s in middle["schedules"]] == [4, 4]  # the schedules' state is saved
+    assert pretrain(cfg, parted, resume=True)["iterations"] == 8
+    a = torch.load(checkpoint.latest(straight), weights_only=True)
+    b = torch.load(checkpoint.latest(parted), weights_only=True)
+    assert all(torch.equal(a["encoder"][k], b["encoder"][k]) for k in a["encoder"])
+    # warm-up 2 iterations, then cosine over 6: at 4 the factor is 0.5 (1 + cos(pi / 3)) = 0.75
+    assert middle["optimizers"][0]["param_groups"][0]["lr"] == pytest.approx(7.5e-4)
+    assert b["optimizers"][0]["param_groups"][0]["lr"] == a["optimizers"][0]["param_groups"][0]["lr"]
+    assert a["optimizers"][0]["param_groups"][0]["weight_decay"] == 0.05
+    strip = [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(straight / "train.csv")]
+    assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(parted / "train.csv")]
