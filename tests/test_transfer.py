@@ -150,3 +150,24 @@ def test_temperature_transfers_only_when_named(tmp_path):
     assert fresh.log_alpha.item() == -4.5 and fresh.log_alpha.requires_grad
     with pytest.raises(TransferError, match="valid parts: encoder, actor, critic, log_alpha"):
         init_from(fresh, str(run_dir), "alpha")
+
+
+def test_drqv2_head_target_is_synced_on_transfer(tmp_path):
+    """DrQ-v2's target is a copy of the encoder's head: loading the encoder must refresh it."""
+    import torch
+
+    from joint_helpers import ACTION_SPACE, tiny_encoder
+    from visrep.agents.drqv2 import DrQv2Config, make_drqv2
+
+    def drqv2(seed):
+        torch.manual_seed(seed)
+        return make_drqv2(DrQv2Config(batch_size=8, hidden_dim=16), tiny_encoder(OBS_SHAPE), OBS_SHAPE,
+                          ACTION_SPACE, torch.device("cpu"))
+
+    source, fresh = drqv2(1), drqv2(2)
+    run_dir = save_run(tmp_path, source)
+    assert not same_params(fresh.head_target, clone_params(source.encoder.head))
+    record = init_from(fresh, str(run_dir), "encoder,critic")
+    assert same_params(fresh.head_target, clone_params(source.encoder.head))
+    assert same_params(fresh.critic_target, clone_params(source.critic))
+    assert set(record["targets"]) == {"head_target", "critic_target"}

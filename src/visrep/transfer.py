@@ -19,13 +19,6 @@ from torch import nn
 from visrep import checkpoint
 from visrep.config import ConfigError
 
-# part -> {agent attribute of a target network: dotted path of the module it tracks}
-TARGETS: dict[str, dict[str, str]] = {
-    "encoder": {"encoder_target": "encoder", "head_target": "encoder.head"},  # SAC / DrQ-v2
-    "critic": {"critic_target": "critic"},
-}
-
-
 class TransferError(ConfigError):
     """A bad ``init_from`` / ``init_parts``: one line naming the part, tensor and both shapes."""
 
@@ -94,21 +87,15 @@ def check_shapes(
         )
 
 
-def _module_at(agent, dotted: str) -> nn.Module:
-    module = agent
-    for name in dotted.split("."):
-        module = getattr(module, name)
-    return module
-
-
 def sync_targets(agent, part: str) -> list[str]:
-    """Copy a loaded part into the target networks that track it; returns their names."""
+    """Copy a loaded part into the target networks that track it (the agent's ``target_networks()``,
+    if it has targets); returns their attribute names."""
+    pairs = agent.target_networks().get(part, []) if hasattr(agent, "target_networks") else []
+    names = {id(v): k for k, v in vars(agent).items() if isinstance(v, nn.Module)}
     synced = []
-    for target_name, tracked in TARGETS.get(part, {}).items():
-        target = getattr(agent, target_name, None)
-        if isinstance(target, nn.Module):
-            target.load_state_dict(_module_at(agent, tracked).state_dict())
-            synced.append(target_name)
+    for target, tracked in pairs:
+        target.load_state_dict(tracked.state_dict())
+        synced.append(names.get(id(target), f"{part}_target"))
     return synced
 
 

@@ -148,6 +148,10 @@ class DrQv2:
     def parts(self) -> dict[str, nn.Module]:
         return {"encoder": self.encoder, "actor": self.actor, "critic": self.critic}
 
+    def target_networks(self) -> dict[str, list[tuple[nn.Module, nn.Module]]]:
+        """part -> [(target network, the module it tracks)]: a loaded part is copied into its targets."""
+        return {"encoder": [(self.head_target, self.encoder.head)], "critic": [(self.critic_target, self.critic)]}
+
     def state_dict(self) -> dict:
         return {key: getattr(self, key).state_dict() for key in
                 ("encoder", "head_target", "critic", "critic_target", "actor", "critic_opt", "actor_opt")}

@@ -269,6 +269,10 @@ class SAC:
             parts["objective"] = self.objective
         return parts
 
+    def target_networks(self) -> dict[str, list[tuple[nn.Module, nn.Module]]]:
+        """part -> [(target network, the module it tracks)]: a loaded part is copied into its targets."""
+        return {"encoder": [(self.encoder_target, self.encoder)], "critic": [(self.critic_target, self.critic)]}
+
     def transferable_tensors(self) -> dict[str, Tensor]:
         """Single tensors ``init_parts`` may name besides ``parts()`` (visrep.transfer)."""
         return {"log_alpha": self.log_alpha}
