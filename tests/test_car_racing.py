@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 
 import gymnasium
@@ -11,9 +12,12 @@ from gymnasium import spaces
 
 from visrep.envs.car_racing import BOX2D_HINT, CarRacingConfig, TrainReward, make_car_racing
 
-pytest.importorskip("Box2D")
+# the TrainReward tests run on fake inner envs; only the ones building CarRacing need box2d
+needs_box2d = pytest.mark.skipif(importlib.util.find_spec("Box2D") is None,
+                                 reason="no box2d: pip install 'visrep[box2d]'")
 
 
+@needs_box2d
 def test_spaces_attributes_and_frames_per_step():
     env = make_car_racing(CarRacingConfig(max_episode_frames=64), seed=0)
     assert env.observation_space.shape == (4, 96, 96) and env.observation_space.dtype == np.uint8
@@ -33,6 +37,7 @@ def test_spaces_attributes_and_frames_per_step():
     env.close()
 
 
+@needs_box2d
 def test_seeding_is_reproducible_and_discrete_option():
     a = make_car_racing(CarRacingConfig(), seed=3).reset(seed=3)[0]
     b = make_car_racing(CarRacingConfig(), seed=3).reset(seed=3)[0]
@@ -86,3 +91,43 @@ def test_missing_box2d_gives_one_line_hint(monkeypatch):
     with pytest.raises(ImportError, match="visrep\\[box2d\\]") as err:
         make_car_racing(CarRacingConfig(), seed=0)
     assert str(err.value) == BOX2D_HINT
+
+
+class _Scripted(gymnasium.Env):
+    """Plays a fixed list of (reward, terminated, info) steps."""
+
+    observation_space = spaces.Box(0, 1, (1,), np.float32)
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, steps):
+        self.steps, self.t = steps, 0
+
+    def reset(self, *, seed=None, options=None):
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        reward, terminated, info = self.steps[self.t]
+        self.t += 1
+        return np.zeros(1, np.float32), reward, terminated, False, info
+
+
+def test_shaping_keeps_the_reward_of_a_finished_lap():
+    # a lap completed: terminated with lap_finished=True is no exit from the playfield, nothing is added
+    env = TrainReward(_Scripted([(-0.1, False, {}), (99.9, True, {"lap_finished": True})]), shaping=True,
+                      no_progress_steps=0)
+    env.reset()
+    env.step(np.zeros(1, np.float32))
+    _, reward, terminated, _, info = env.step(np.zeros(1, np.float32))
+    assert terminated and reward == 99.9 and info["train_reward"] == 99.9
+
+
+def test_no_progress_window_slides_and_restarts_at_reset():
+    steps = [(-0.1, False, {}), (0.5, False, {}), (-0.1, False, {}), (-0.1, False, {}),  # episode 1
+             (-0.1, False, {}), (-0.1, False, {}), (-0.1, False, {})]  # episode 2, after a reset
+    env = TrainReward(_Scripted(steps), shaping=False, no_progress_steps=3)
+    env.reset()
+    truncations = [env.step(np.zeros(1, np.float32))[3] for _ in range(4)]
+    assert truncations == [False, False, False, False]  # the +0.5 stays in the last-3 window until step 4
+    env.reset()  # the window must not carry the last episode's two losses over
+    truncations = [env.step(np.zeros(1, np.float32))[3] for _ in range(3)]
+    assert truncations == [False, False, True]

@@ -15,6 +15,7 @@ from visrep.envs import make_env
 from visrep.envs.dmc import DMCConfig, default_action_repeat, make_dmc, resolved
 from visrep.envs.doctor import check_suite, gl_backend
 from visrep.envs.fake import FakeConfig, make_fake
+from visrep.envs.wrappers import ActionRepeat
 
 needs_dmc = pytest.mark.skipif(
     importlib.util.find_spec("dm_control") is None, reason="no dm_control"
@@ -207,6 +208,48 @@ def test_fake_terminates_on_goal():
     )
     _, terminated, truncated, _ = run_episode(env, goal_seeking_policy, seed=1)
     assert (terminated, truncated) == (True, False)
+
+
+class _Scripted(gymnasium.Env):
+    """Rewards 1, 2, 4, 8, ... per physics step; ends (terminated or truncated) after ``length`` steps."""
+
+    observation_space = gymnasium.spaces.Box(0, 100, (1,), np.float32)
+    action_space = gymnasium.spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, length: int, end: str):
+        self.length, self.end, self.t = length, end, 0
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        assert self.t < self.length, "stepped past the end of the episode"
+        self.t += 1
+        last = self.t == self.length
+        obs = np.full(1, self.t, np.float32)
+        return obs, float(2 ** (self.t - 1)), last and self.end == "terminated", last and self.end == "truncated", {}
+
+
+@pytest.mark.parametrize("end", ["terminated", "truncated"])
+def test_action_repeat_stops_at_an_end_inside_the_repeat(end):
+    env = ActionRepeat(_Scripted(length=7, end=end), repeat=3)  # 7 = 3 + 3 + 1: the end is mid-repeat
+    env.reset()
+    steps = [env.step(np.zeros(1, np.float32)) for _ in range(3)]
+    assert [s[1] for s in steps] == [1 + 2 + 4, 8 + 16 + 32, 64]  # only the rewards seen are summed
+    assert [s[4]["frames"] for s in steps] == [3, 3, 1]  # the frames actually stepped
+    obs, _, terminated, truncated, _ = steps[-1]
+    assert obs[0] == 7 and (terminated, truncated) == (end == "terminated", end == "truncated")
+    assert not any(s[2] or s[3] for s in steps[:2])
+
+
+def test_fake_episode_ending_mid_repeat_counts_its_frames():
+    env = make_fake(FakeConfig(from_pixels=False, action_repeat=4, episode_steps=10), seed=0)
+    env.reset(seed=0)
+    frames = [env.step(np.ones(1, np.float32))[4]["frames"] for _ in range(3)]
+    assert frames == [4, 4, 2]  # 10 frames: the time limit falls inside the third repeat
+    _, terminated, truncated, total = run_episode(env, goal_seeking_policy, seed=1)
+    assert (terminated, truncated, total) == (False, True, 10)
 
 
 def test_doctor_reports_fake_and_backend():

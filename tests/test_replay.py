@@ -6,6 +6,7 @@ against a pure-Python reference built from the list of episodes.
 
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 import pytest
 import torch
@@ -292,3 +293,53 @@ def test_tight_ring_samples_only_complete_stacks():
     assert (batch.obs == torch.arange(89.0, 99.0)).all()  # frames 89..98, all still in the ring
     assert (batch.next_obs == torch.arange(91.0, 101.0)).all()
     assert batch.action.dtype == torch.int64 and (batch.action == 98).all()
+
+
+class _Counting(gymnasium.Env):
+    """State = physics steps taken; reward 1, 2, 4, ... per physics step; ends after ``length`` steps."""
+
+    observation_space = gymnasium.spaces.Box(0, 100, (1,), np.float32)
+    action_space = gymnasium.spaces.Box(-1, 1, (1,), np.float32)
+
+    def __init__(self, length: int, end: str):
+        self.length, self.end, self.t = length, end, 0
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        last = self.t == self.length
+        return (np.full(1, self.t, np.float32), float(2 ** (self.t - 1)), last and self.end == "terminated",
+                last and self.end == "truncated", {})
+
+
+@pytest.mark.parametrize("end", ["terminated", "truncated"])
+@pytest.mark.parametrize("n", [1, 2])
+def test_an_episode_ending_mid_action_repeat_is_stored_as_stepped(end, n):
+    """7 physics steps at repeat 3: agent steps of 3, 3 and 1 frames, written as the loop writes them."""
+    from visrep.envs.wrappers import ActionRepeat
+
+    env, gamma = ActionRepeat(_Counting(length=7, end=end), repeat=3), 0.9
+    buffer = ReplayBuffer(64, (1,), 1, action_shape=(1,), n_step=n, gamma=gamma, frame_dtype=np.float32)
+    for _ in range(2):  # two episodes: n-step sums must not run into the next one
+        obs, _ = env.reset()
+        buffer.add_first(obs)
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+            buffer.add(np.zeros(1, np.float32), reward, obs, terminated, truncated)
+            done = terminated or truncated
+    batch = buffer.sample(300)
+    seen = {(float(o), float(x), round(float(r), 4), round(float(d), 4)) for o, x, r, d in
+            zip(batch.obs[:, 0], batch.next_obs[:, 0], batch.reward[:, 0], batch.discount[:, 0])}
+    last_discount = 0.0 if end == "terminated" else gamma
+    rewards = {0: 1 + 2 + 4, 3: 8 + 16 + 32, 6: 64}  # per agent step: only the rewards it saw
+    if n == 1:
+        expected = {(0, 3, rewards[0], gamma), (3, 6, rewards[3], gamma), (6, 7, rewards[6], last_discount)}
+    else:
+        expected = {(0, 6, rewards[0] + gamma * rewards[3], gamma**2),
+                    (3, 7, rewards[3] + gamma * rewards[6], 0.0 if end == "terminated" else gamma**2),
+                    (6, 7, rewards[6], last_discount)}
+    assert seen == {(float(o), float(x), round(r, 4), round(d, 4)) for o, x, r, d in expected}
