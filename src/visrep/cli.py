@@ -18,7 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "doctor": ("visrep.commands.doctor", "check rendering backends, torch threads and bf16 support"),
     "report": ("visrep.commands.report", "learning curves (mean ± std over seeds) and a table of final returns"),
     "bench": ("visrep.commands.bench", "benchmarks printing JSON: visrep bench throughput|ppo --json"),
-    "collect": ("visrep.train.collect", "collect a frame dataset from a policy or a training run"),
+    "collect": ("visrep.commands.collect", "collect a frame dataset from a policy or a training run"),
     "pretrain": ("visrep.train.pretrain", "pretrain an encoder with an objective on a frame dataset"),
     "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
 }

@@ -74,6 +74,15 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+def point_latest(run_dir: Path) -> None:
+    """``runs/<run_name>/latest`` -> this run dir, so presets can name the newest dataset / encoder."""
+    link = Path(run_dir).parent.parent / "latest"
+    tmp = link.with_name("latest.tmp")
+    tmp.unlink(missing_ok=True)
+    tmp.symlink_to(Path(run_dir).resolve(), target_is_directory=True)
+    tmp.replace(link)
+
+
 def load_run_config(run_dir: Path, overrides: Sequence[str] = ()) -> config.Config:
     """The run's saved config; ``key=value`` overrides (e.g. a longer budget on resume) are applied
     and saved back to ``config.yaml``."""

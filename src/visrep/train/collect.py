@@ -10,7 +10,6 @@ run)."""
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -164,38 +163,3 @@ def _has_attr(env: Any, name: str) -> bool:
         return True
     except AttributeError:
         return False
-
-
-def point_latest(run_dir: Path) -> None:
-    """``runs/<run_name>/latest`` -> this run dir, so presets can name the newest dataset /
-    encoder."""
-    link = run_dir.parent.parent / "latest"
-    tmp = link.with_name("latest.tmp")
-    tmp.unlink(missing_ok=True)
-    tmp.symlink_to(run_dir.resolve(), target_is_directory=True)
-    tmp.replace(link)
-
-
-def add_arguments(parser: Any) -> None:
-    parser.add_argument(
-        "preset", help="preset with env and collect sections, e.g. carracing/collect-random"
-    )
-    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. collect.episodes=3")
-
-
-def main(args: Any) -> int:
-    from visrep import config, rundir
-
-    cfg = config.load(args.preset, args.overrides)
-    run_dir = rundir.create_run_dir(cfg)
-    start = time.time()
-    dataset = collect(cfg)
-    out = dataset.save(Path(cfg.collect.out) if cfg.collect.out else run_dir / "dataset.npz")
-    point_latest(run_dir)
-    print(
-        f"visrep collect: {len(dataset)} frames in {len(dataset.episode_starts)} episodes "
-        f"(frame_skip {dataset.frame_skip}) -> {out} "
-        f"({out.stat().st_size / 2**20:.1f} MiB on disk, "
-        f"{dataset.frames.nbytes / 2**20:.1f} MiB in memory) in {time.time() - start:.0f}s"
-    )
-    return 0
