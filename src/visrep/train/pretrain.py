@@ -277,7 +277,7 @@ def add_arguments(parser: Any) -> None:
 def main(args: Any) -> int:
     from visrep import config, rundir
     from visrep.rundir import write_json
-    from visrep.train.collect import point_latest
+    from visrep.rundir import point_latest
 
     if args.resume:
         run_dir = Path(args.resume)
