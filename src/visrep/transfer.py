@@ -19,6 +19,7 @@ from torch import nn
 from visrep import checkpoint
 from visrep.config import ConfigError
 
+
 class TransferError(ConfigError):
     """A bad ``init_from`` / ``init_parts``: one line naming the part, tensor and both shapes."""
 

@@ -276,8 +276,7 @@ def add_arguments(parser: Any) -> None:
 
 def main(args: Any) -> int:
     from visrep import config, rundir
-    from visrep.rundir import write_json
-    from visrep.rundir import point_latest
+    from visrep.rundir import point_latest, write_json
 
     if args.resume:
         run_dir = Path(args.resume)
