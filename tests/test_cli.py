@@ -2,6 +2,7 @@
 
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -73,9 +74,20 @@ def test_resume_is_equivalent_to_an_uninterrupted_run(tmp_path):
     assert eval_rows(run_a) == eval_rows(run_b)
 
 
+def train_rows(run_dir: Path) -> list[tuple[int, str, str]]:
+    with (run_dir / "train.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r.get("episode_return")]
+    return [(int(r["frame"]), r["episode"], r["episode_return"]) for r in rows]
+
+
+def checkpoint_frame(run_dir: Path) -> int:
+    return int(checkpoint.latest(run_dir).stem.split("_")[1])
+
+
 def test_sigterm_then_resume_matches_straight_run(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "egl"}
     args = [sys.executable, "-m", "visrep.cli", "train", "debug", "seed=7", *FAST]
+    budget = config.load("debug").frames
     subprocess.run(args + [f"runs_dir={tmp_path / 'a'}"], check=True, env=env, capture_output=True)
     proc = subprocess.Popen(args + [f"runs_dir={tmp_path / 'b'}"], env=env, stderr=subprocess.PIPE, text=True)
     run_b = None
@@ -88,11 +100,22 @@ def test_sigterm_then_resume_matches_straight_run(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
-    run_b = run_b or only_run(tmp_path / "b")
-    if "stopped at frame" in err:  # it was interrupted (not already finished): resume it
-        subprocess.run([sys.executable, "-m", "visrep.cli", "train", "--resume", str(run_b)], check=True,
-                       env=env, capture_output=True)
-    assert eval_rows(only_run(tmp_path / "a")) == eval_rows(run_b)
+    assert run_b is not None, f"the child never logged 7 episodes: {err[-400:]}"
+    # the child must have been interrupted: a stop message naming a frame before the budget, and its checkpoint
+    stopped = re.search(r"stopped at frame (\d+)", err)
+    assert stopped, f"no interruption happened (the child finished before SIGTERM): {err[-400:]}"
+    frame = int(stopped.group(1))
+    assert 0 < frame < budget and checkpoint_frame(run_b) == frame, (frame, budget)
+    assert max(f for f, _ in eval_rows(run_b)) <= frame
+    resumed = subprocess.run([sys.executable, "-m", "visrep.cli", "train", "--resume", str(run_b)], check=True,
+                             env=env, capture_output=True, text=True)
+    # it resumed (not restarted): one train.csv row per episode, frames rising to the budget, no row twice
+    frames = [f for f, _, _ in train_rows(run_b)]
+    assert frames == sorted(set(frames)) and frames[-1] == budget, (frames, resumed.stderr[-400:])
+    assert checkpoint_frame(run_b) == budget
+    run_a = only_run(tmp_path / "a")
+    assert eval_rows(run_a) == eval_rows(run_b)
+    assert train_rows(run_a) == train_rows(run_b)
 
 
 @pytest.mark.parametrize("argv, fragment", [
