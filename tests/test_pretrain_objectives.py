@@ -274,6 +274,9 @@ def test_objective_step_guards_before_backward_and_clips():
     assert metrics["loss"] == pytest.approx(metrics["scaled/loss"]) and objective.updates == 1
     moved = torch.cat([(b - p).flatten() for b, p in zip(before, encoder.parameters())])
     torch.testing.assert_close(moved, grads)  # SGD lr 1 took the clipped gradient
+    critic = (encoder.weight**2).sum()  # the joint form: a caller's loss plus the weighted objective's
+    metrics = objective_step(objective, encoder, batch, [opt], extra_loss=critic, weight=0.5)
+    assert metrics["loss"] == pytest.approx(critic.item() + 0.5 * metrics["scaled/loss"], rel=1e-6)
 
 
 def test_pretrain_cosine_adamw_resume_equals_an_uninterrupted_run(tmp_path):
