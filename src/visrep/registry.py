@@ -34,6 +34,8 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "sac": ("visrep.agents.sac:SACConfig", "visrep.agents.sac:make_sac"),
         "drqv2": ("visrep.agents.drqv2:DrQv2Config", "visrep.agents.drqv2:make_drqv2"),
         "ppo": ("visrep.agents.ppo:PPOConfig", "visrep.agents.ppo:make_ppo"),
+        "bc": ("visrep.imitation.bc:BCConfig", "visrep.imitation.bc:make_bc"),
+        "knn": ("visrep.imitation.knn:KNNConfig", "visrep.imitation.knn:make_knn"),
     },
     "objective": {
         "none": ("visrep.objectives.base:NoObjectiveConfig", "visrep.objectives.base:make_none"),
@@ -63,6 +65,8 @@ PARADIGMS: dict[str, Paradigm] = {
     "off_policy": Paradigm("visrep.train.off_policy:run", ("replay",),
                            "replay-buffer agents: SAC, DrQ, DrQ-v2, SAC+AE, CURL, SVEA"),
     "on_policy": Paradigm("visrep.train.on_policy:run", (), "rollout agents: PPO, raw or on a frozen encoder"),
+    "imitation": Paradigm("visrep.train.imitate:run", ("imitate",),
+                          "policies on expert demonstrations: BC, augmented end-to-end BC, VINN nearest neighbour"),
 }
 
 # fixed config sections: name -> "module:ConfigClass" (always the same schema, unlike named sections)
@@ -70,6 +74,8 @@ SECTIONS: dict[str, str | type] = {
     "replay": "visrep.data.replay:ReplayConfig",
     "collect": "visrep.train.collect:CollectConfig",
     "pretrain": "visrep.train.pretrain:PretrainConfig",
+    "imitate": "visrep.train.imitate:ImitateConfig",
+    "expert": "visrep.imitation.expert:ExpertConfig",
 }
 
 

@@ -1,0 +1,144 @@
+"""Experts for visual imitation: a state-SAC run records pixel demonstrations (docs/methods/imitation_data.md).
+
+The study (004, "Dataset Details") trains SAC on proprioceptive state, then renders 84x84 images of 50
+expert trajectories. Here the expert is any visrep run acting on states (trained by the off-policy loop
+from an ``imitation/*-expert`` preset); ``record`` steps its state env with the policy mean and stores,
+at every agent step, the state the expert acted on, the RGB render of that same physics state (the
+renderer and camera of the pixel env: ``DMCEnv.render``), the action and its reward. The dataset's rate
+is the expert's action repeat, which the imitation policy then acts at.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from visrep.data.minari_io import EpisodeRecord, save_demos
+
+RECORD_SEED_OFFSET = 30_000  # recorded episodes share no seed with training (0) or evaluation (10k, 20k)
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """The ``expert`` section: how a trained expert records its demonstrations."""
+
+    episodes: int = 50  # the study records 50 expert trajectories
+    deterministic: bool = True  # the policy mean (as evaluation); false: sample the SAC policy
+    seed: int = -1  # base of the episode seeds; -1: the run's seed + RECORD_SEED_OFFSET
+    size: int = 84  # square render size of the stored frames
+    render: Literal["standard", "fast"] = "standard"  # as the pixel presets (fast: no shadows / reflections)
+    out: str = ""  # dataset folder; default <run_dir>/demos
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"episodes={self.episodes} must be >= 1")
+        if self.size < 4:
+            raise ValueError(f"size={self.size} must be >= 4 pixels")
+
+
+def task_name(env_cfg: Any) -> str:
+    """``cartpole_swingup`` for a DMC section, the env name otherwise (``fake``)."""
+    return str(getattr(env_cfg, "task", env_cfg.name))
+
+
+def recording_env_config(env_cfg: Any, expert: ExpertConfig) -> Any:
+    """The expert's state env with the render options of the dataset (states are unchanged by them)."""
+    if getattr(env_cfg, "from_pixels", False):
+        raise ValueError(f"the expert must act on states (env.from_pixels=false), its run has {env_cfg}")
+    changes = {k: v for k, v in (("size", expert.size), ("render", expert.render)) if hasattr(env_cfg, k)}
+    return dataclasses.replace(env_cfg, **changes)
+
+
+def pixel_env_config(env_cfg: Any) -> Any:
+    """The pixel env an imitation policy acts in: same task, camera, size, render and action repeat,
+    the env's default pixel frame stack (DMC: 3)."""
+    return dataclasses.replace(env_cfg, from_pixels=True, frame_stack=type(env_cfg)().frame_stack)
+
+
+def record(agent: Any, env: Any, episodes: int, seed: int, deterministic: bool = True) -> list[EpisodeRecord]:
+    """Run ``episodes`` episodes of ``agent`` on the state ``env``, rendering every step.
+
+    Episode ``i`` resets with ``episode_seed(seed, i)``; a stochastic policy draws from a torch RNG
+    seeded the same way (the global RNG is restored afterwards).
+    """
+    import torch
+
+    from visrep.train.evaluate import episode_seed
+
+    frame_stack = int(env.get_wrapper_attr("frame_stack"))
+    records = []
+    for i in range(episodes):
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(episode_seed(seed, i))
+            records.append(record_episode(agent, env, episode_seed(seed, i), frame_stack, deterministic))
+    return records
+
+
+def record_episode(agent: Any, env: Any, seed: int, frame_stack: int, deterministic: bool) -> EpisodeRecord:
+    obs, _ = env.reset(seed=seed)
+    frames, states, actions, rewards, terminations, truncations = [], [], [], [], [], []
+    done = False
+    while True:
+        frames.append(np.ascontiguousarray(env.render().transpose(2, 0, 1)))
+        states.append(np.asarray(obs, np.float32).reshape(frame_stack, -1)[-1])  # newest state of a stack
+        if done:
+            break
+        action = agent.act(obs, 0, eval_mode=deterministic)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        actions.append(np.asarray(action, np.float32).reshape(-1))
+        rewards.append(float(reward))
+        terminations.append(bool(terminated))
+        truncations.append(bool(truncated))
+        done = terminated or truncated
+    return EpisodeRecord(np.stack(frames), np.stack(states), np.stack(actions), np.asarray(rewards, np.float32),
+                         np.asarray(terminations), np.asarray(truncations), seed)
+
+
+def load_expert(run_dir: Path, checkpoint_path: Path | None = None, device: Any = "cpu") -> tuple[Any, Any, Path, int]:
+    """(config, agent with the checkpoint's weights, checkpoint path, frames trained) of an expert run dir."""
+    from visrep import checkpoint, rundir
+    from visrep.train.builders import build_agent, build_env
+
+    cfg = rundir.load_run_config(Path(run_dir))
+    path = Path(checkpoint_path) if checkpoint_path else checkpoint.latest(Path(run_dir))
+    if path is None:
+        raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to record from; train it first "
+                                         "(visrep expert PRESET) or pass --checkpoint FILE")
+    env = build_env(cfg, cfg.seed)
+    agent = build_agent(cfg, env.observation_space, env.action_space, device)
+    env.close()
+    state = checkpoint.load(path, map_location=device)
+    agent.load_state_dict(state["agent"])
+    return cfg, agent, path, int(state.get("counters", {}).get("frame", -1))
+
+
+def record_from_run(run_dir: Path, expert: ExpertConfig, checkpoint_path: Path | None = None) -> dict[str, Any]:
+    """Record ``expert.episodes`` demonstrations from a trained run and write them with their card."""
+    import torch
+
+    from visrep.envs import make_env
+
+    cfg, agent, path, frames_trained = load_expert(run_dir, checkpoint_path, torch.device("cpu"))
+    env_cfg = recording_env_config(cfg.env, expert)
+    seed = expert.seed if expert.seed >= 0 else cfg.seed + RECORD_SEED_OFFSET
+    env = make_env(env_cfg, seed)
+    try:
+        episodes = record(agent, env, expert.episodes, seed, expert.deterministic)
+        action_repeat = int(env.get_wrapper_attr("action_repeat"))
+    finally:
+        env.close()
+    out = Path(expert.out) if expert.out else Path(run_dir) / "demos"
+    card = {
+        "expert": {"run_dir": str(run_dir), "checkpoint": str(path), "agent": cfg.agent.name,
+                   "frames_trained": frames_trained, "deterministic": expert.deterministic},
+        "env": dataclasses.asdict(pixel_env_config(env_cfg)),
+        "expert_env": dataclasses.asdict(env_cfg),
+        "action_repeat": action_repeat,
+        "seed": seed,
+    }
+    return save_demos(out, episodes, task_name(cfg.env), card)
+
