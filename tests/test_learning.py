@@ -31,6 +31,7 @@ def test_state_sac_learns_the_fake_reach_task(tmp_path):
         "eval_every_frames=3000", "eval_episodes=5", "checkpoint_every_frames=0", "torch_threads=1",
     ])
     # 50-step episodes, per-step reward in [0, 1]: a goal-seeking policy scores ~45, a random one ~30
+    # measured: 48.3 vs 35.7 (seed 0); 28.4 with the reward dropped from the TD target
     assert learned > random + 8, (learned, random)
 
 
