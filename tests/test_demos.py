@@ -42,3 +42,11 @@ def test_malformed_fields_are_refused_in_one_line(field, value, match):
     fields[field] = value
     with pytest.raises(DemosError, match=match):
         Demos(**fields)
+
+
+def test_demos_become_a_frame_dataset_whose_stacks_match():
+    d = demos()
+    dataset = d.to_frame_dataset(frame_stack=2)
+    assert dataset.episode_starts.tolist() == [0, 3] and dataset.frame_skip == 1
+    anchors = dataset.anchors(2, 1, 1)
+    assert np.array_equal(dataset.stacks(anchors, 2, 1), d.stacks(2, rows=anchors))

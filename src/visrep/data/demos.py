@@ -101,6 +101,17 @@ class Demos:
         held = np.isin(self.episode, ids[-holdout:])
         return self.select(~held), self.select(held)
 
+    def to_frame_dataset(self, frame_stack: int = 3):
+        """The frames as a ``FrameDataset`` (``visrep pretrain``'s input): one frame per demo step,
+        so stacks of consecutive steps are the policy's own inputs (``frame_skip`` 1 in step units)."""
+        from visrep.data.datasets import FrameDataset
+
+        starts = np.flatnonzero(np.r_[True, self.episode[1:] != self.episode[:-1]]).astype(np.int64)
+        meta = {"format": "visrep-frames", "version": 1, "frame_skip": 1, "frame_stack": int(frame_stack),
+                "env": self.meta.get("task", ""), "source": f"demos {self.meta.get('hash', '')}".strip()}
+        return FrameDataset(self.frames, self.actions.astype(np.float32), self.rewards.astype(np.float32),
+                            starts, meta)
+
     def select(self, mask: np.ndarray) -> Demos:
         return Demos(self.frames[mask], self.states[mask], self.actions[mask], self.rewards[mask],
                      self.episode[mask], dict(self.meta))
