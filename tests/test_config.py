@@ -58,3 +58,20 @@ def test_switching_agent_schema_drops_old_keys(tmp_path):
     path.write_text("base: debug\nagent: {name: drqv2, batch_size: 8}\n")
     cfg = config.load(str(path))
     assert cfg.agent.name == "drqv2" and cfg.agent.batch_size == 8
+
+
+@pytest.mark.parametrize("key", ["frames", "eval_every_frames", "update_every_steps", "updates_per_step"])
+@pytest.mark.parametrize("value", [0, -5])
+def test_budgets_and_intervals_must_be_positive(key, value, tmp_path, capsys):
+    with pytest.raises(ConfigError, match=f"{key}={value} must be positive"):
+        config.load("debug", [f"{key}={value}"])
+    preset = tmp_path / "p.yaml"  # a preset file is refused the same way as an override
+    preset.write_text(f"base: debug\n{key}: {value}\n")
+    with pytest.raises(ConfigError, match=f"{key}={value} must be positive"):
+        config.load(str(preset))
+    from visrep.cli import main
+
+    assert main(["train", "debug", f"{key}={value}", f"runs_dir={tmp_path}"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{key}={value} must be positive" in err and "\n" not in err
+    assert not list(tmp_path.rglob("config.yaml"))  # refused before a run dir is made
