@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("visrep.commands.report", "learning curves (mean ± std over seeds) and a table of final returns"),
     "bench": ("visrep.commands.bench", "benchmarks printing JSON: visrep bench throughput|ppo --json"),
     "collect": ("visrep.commands.collect", "collect a frame dataset from a policy or a training run"),
-    "pretrain": ("visrep.train.pretrain", "pretrain an encoder with an objective on a frame dataset"),
+    "pretrain": ("visrep.commands.pretrain", "pretrain an encoder with an objective on a frame dataset"),
     "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
     "expert": ("visrep.commands.expert", "train a state expert, record its demos: visrep expert PRESET | --from RUN"),
 }

@@ -266,35 +266,3 @@ def reconstruction_figure(run_dir: Path, obs: Any, recon: Any) -> Path:
     fig.savefig(run_dir / "reconstructions.png", dpi=80)
     plt.close(fig)
     return run_dir / "reconstructions.png"
-
-
-def add_arguments(parser: Any) -> None:
-    parser.add_argument("preset", nargs="?", help="pretrain preset, e.g. carracing/pretrain-vae-frameskip")
-    parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. pretrain.epochs=2")
-    parser.add_argument("--resume", metavar="RUN_DIR", help="continue (or, with pretrain.epochs=N, extend) a run")
-
-
-def main(args: Any) -> int:
-    from visrep import config, rundir
-    from visrep.rundir import point_latest, write_json
-
-    if args.resume:
-        run_dir = Path(args.resume)
-        overrides = ([args.preset] if args.preset else []) + list(args.overrides)
-        cfg = rundir.load_run_config(run_dir, overrides)  # e.g. more epochs
-    elif not args.preset:
-        raise config.ConfigError("visrep pretrain needs a PRESET (visrep list) or --resume RUN_DIR")
-    else:
-        cfg = config.load(args.preset, args.overrides)
-        run_dir = rundir.create_run_dir(cfg)
-    summary = pretrain(cfg, run_dir, resume=bool(args.resume))
-    if summary.get("stopped"):
-        return 0
-    write_json(run_dir / "pretrain.json", summary)
-    point_latest(run_dir)
-    final = ", ".join(f"{k}={v:.4g}" for k, v in summary["final"].items())
-    print(
-        f"visrep pretrain: {summary['iterations']} iterations ({summary['epochs']:.1f} epochs) in "
-        f"{summary['seconds']:.0f}s; final {final}; encoder -> {run_dir / 'encoder.safetensors'}"
-    )
-    return 0
