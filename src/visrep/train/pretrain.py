@@ -135,7 +135,8 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
             "optimizers": [o.state_dict() for o in optimizers], "schedules": [s.state_dict() for s in schedules],
             "row": row, "sums": sums,
             "counters": {"iteration": it, "seconds": spent + time.time() - start},
-            "rng": {"numpy": generator_state(rng), "global": rng_state()}})
+            "rng": {"numpy": generator_state(rng), "global": rng_state()},
+            "log_rows": logger.row_counts()})  # resume cuts train.csv back to these rows (the loops' rule)
 
     if resume:
         state = checkpoint.load(run_dir)
@@ -150,7 +151,10 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         sums = dict(state["sums"])  # a mid-epoch stop keeps its partial epoch means
         set_generator_state(rng, state["rng"]["numpy"])
         set_rng_state(state["rng"]["global"])
-        logger.truncate_after(it)
+        if "log_rows" in state:
+            logger.truncate_rows(state["log_rows"])
+        else:  # checkpoints from before log_rows
+            logger.truncate_after(it)
     every = p.checkpoint_every_epochs * per_epoch
     bar = tqdm(total=total, initial=min(it, total), unit="it", disable=not cfg.progress, dynamic_ncols=True,
                desc="pretrain")
