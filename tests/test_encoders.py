@@ -28,16 +28,38 @@ def pixels(shape: tuple, batch: int = 2, seed: int = 0) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------- published parameter counts
+def conv(c_in: int, c_out: int, k: int, bias: bool = True) -> int:
+    return c_in * c_out * k * k + (c_out if bias else 0)
+
+
+def resnet_trunk(blocks: tuple[int, ...]) -> int:
+    """Stem conv 7x7 (no bias) + BN, then BasicBlocks (two 3x3 convs + BNs; a 1x1 conv + BN
+    downsample where the width changes), BN = 2 parameters per channel (He et al. 2016, Table 1)."""
+    total, c_in = conv(3, 64, 7, bias=False) + 2 * 64, 64
+    for stage, n in enumerate(blocks):
+        width = 64 * 2**stage
+        for _ in range(n):
+            total += conv(c_in, width, 3, bias=False) + conv(width, width, 3, bias=False) + 2 * (2 * width)
+            if c_in != width:
+                total += conv(c_in, width, 1, bias=False) + 2 * width
+            c_in = width
+    return total
+
+
+VGG11_WIDTHS = ((3, 64), (64, 128), (128, 256), (256, 256), (256, 512), (512, 512), (512, 512), (512, 512))
+
+
 @pytest.mark.parametrize(
-    "cfg, expected",
+    "cfg, expected, published",
     [
-        (ResNetConfig(depth=18, feature_dim=0), 11_176_512),  # torchvision resnet18 without fc
-        (ResNetConfig(depth=34, feature_dim=0), 21_284_672),  # torchvision resnet34 without fc
-        (VGGConfig(depth=11, feature_dim=0), 9_220_480),  # torchvision vgg11().features
+        (ResNetConfig(depth=18, feature_dim=0), resnet_trunk((2, 2, 2, 2)), 11_176_512),  # torchvision resnet18 - fc
+        (ResNetConfig(depth=34, feature_dim=0), resnet_trunk((3, 4, 6, 3)), 21_284_672),  # torchvision resnet34 - fc
+        (VGGConfig(depth=11, feature_dim=0), sum(conv(a, b, 3) for a, b in VGG11_WIDTHS), 9_220_480),  # vgg11 features
     ],
     ids=["resnet18", "resnet34", "vgg11"],
 )
-def test_trunk_parameter_counts_match_published_architectures(cfg, expected):
+def test_trunk_parameter_counts_match_published_architectures(cfg, expected, published):
+    assert expected == published  # the count by hand is torchvision's
     encoder = make_encoder(cfg, (3, 84, 84))
     assert count_parameters(encoder.trunk) == expected
     assert encoder.trunk_dim == 512

@@ -299,8 +299,15 @@ def test_report_counts_trainable_parameters_and_rollout_bytes():
     space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
     encoder = freeze_(make_conv6(Conv6Config(), (4, 96, 96)))
     rows = parameter_table(make_ppo(PPOConfig(), encoder, (4, 96, 96), space, "cpu"))
-    assert rows["encoder"] == {"total": 172_472, "trainable": 0}
-    assert rows["all"]["trainable"] == 7_106 + 6_601  # the study's "around 13K" policy weights
+    # conv6: kernels 4,3,3,3,3,3 over widths 4 -> 8,16,32,64,128,64, each c_in*c_out*k*k + c_out bias
+    widths, kernels = (4, 8, 16, 32, 64, 128, 64), (4, 3, 3, 3, 3, 3)
+    encoder_count = sum(widths[i] * widths[i + 1] * k * k + widths[i + 1] for i, k in enumerate(kernels))
+    assert encoder_count == 172_472
+    assert rows["encoder"] == {"total": encoder_count, "trainable": 0}
+    actor = (64 * 100 + 100) + 2 * (100 * 3 + 3)  # body Linear(64,100), alpha and beta heads Linear(100,3)
+    critic = (64 * 100 + 100) + (100 * 1 + 1)  # Linear(64,100), Linear(100,1)
+    assert (actor, critic) == (7_106, 6_601)
+    assert rows["all"]["trainable"] == actor + critic  # the study's "around 13K" policy weights
     memory = memory_table((4, 96, 96), 64, 5000, (3,))
     assert (
         memory["frames_obs_bytes"] == 5000 * 4 * 96 * 96
