@@ -43,6 +43,9 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "curl": ("visrep.objectives.curl:CURLConfig", "visrep.objectives.curl:make_curl"),
         "vae": ("visrep.objectives.vae:VAEConfig", "visrep.objectives.vae:make_vae"),
         "infomax": ("visrep.objectives.stdim:InfoMaxConfig", "visrep.objectives.stdim:make_infomax"),
+        "byol": ("visrep.objectives.byol:BYOLConfig", "visrep.objectives.byol:make_byol"),
+        "simclr": ("visrep.objectives.simclr:SimCLRConfig", "visrep.objectives.simclr:make_simclr"),
+        "vicreg": ("visrep.objectives.vicreg:VICRegConfig", "visrep.objectives.vicreg:make_vicreg"),
     },
 }
 

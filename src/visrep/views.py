@@ -287,6 +287,20 @@ def byol_views(size: int | tuple[int, int]) -> tuple[ViewPipeline, ViewPipeline]
     return view(1.0, 0.0), view(0.1, 0.2)
 
 
+def vinn_view(size: int | tuple[int, int]) -> ViewPipeline:
+    """VINN's view pipeline (Pari et al. 2021, representation_models/{BYOL,SimCLR,VICReg}.py), to
+    ``size`` pixels; both views of its three objectives draw from it: crop of area U[0.6, 1] (aspect
+    3/4..4/3), colour jitter 0.3 with (0.8, 0.8, 0.8, 0.2), grayscale 0.2, blur 0.2 (3x3, sigma
+    U[1, 2]). No flip, no solarize. VINN's ImageNet Normalize is left out: the encoder's /255 is the
+    one normalisation, so the policy stage sees inputs scaled the same way (docs/methods/ssl.md)."""
+    return ViewPipeline([
+        ViewStep("inception_crop", options={"size": size, "scale": (0.6, 1.0)}),
+        ViewStep("color_jitter", 0.3, {"brightness": 0.8, "contrast": 0.8, "saturation": 0.8, "hue": 0.2}),
+        ViewStep("grayscale", 0.2),
+        ViewStep("gaussian_blur", 0.2, {"sigma": (1.0, 2.0), "kernel_size": 3}),
+    ])
+
+
 def check_encoder_accepts(encoder: torch.nn.Module, view_shape: Sequence[int]) -> None:
     """Raise a one-line ConfigError when ``encoder`` cannot read views of ``view_shape`` (C, H, W)."""
     device = next(iter(encoder.parameters()), torch.empty(0)).device

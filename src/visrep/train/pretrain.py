@@ -60,14 +60,43 @@ class PretrainConfig:
 
 
 def dataset_path(spec: str) -> Path:
+    """The file (a ``visrep collect`` .npz) or folder (expert demos) that ``pretrain.dataset`` names."""
     if not spec:
         from visrep.config import ConfigError
 
         raise ConfigError(
-            "pretrain.dataset is empty; pass pretrain.dataset=PATH (from `visrep collect`)"
+            "pretrain.dataset is empty; pass pretrain.dataset=PATH (a `visrep collect` .npz or a "
+            "`visrep expert` demos folder)"
         )
     path = Path(spec)
+    if is_demos(path) and not (path / "dataset.npz").is_file():
+        return path
     return path / "dataset.npz" if path.is_dir() else path
+
+
+def is_demos(path: Path) -> bool:
+    """An expert dataset of ``visrep expert``: a folder with its card (Minari data beside it), or the
+    expert's run dir holding ``demos/`` (``data.minari_io``)."""
+    from visrep.data.minari_io import CARD
+
+    return path.is_dir() and any((folder / CARD).is_file() for folder in (path, path / "demos"))
+
+
+def load_dataset(spec: str) -> Any:
+    """``pretrain.dataset`` -> ``FrameDataset``: a ``visrep collect`` .npz (or the run dir holding
+    ``dataset.npz``), or expert demonstrations (``minari_io.load_demos``: refused in one line when
+    malformed) as one frame per step, the card's env frame stack being the dataset's (0 or absent:
+    ``Demos.to_frame_dataset``'s default, visrep's pixel stack); ``pretrain.stack`` overrides it."""
+    from visrep.data.datasets import FrameDataset
+
+    path = dataset_path(spec)
+    if not is_demos(path):
+        return FrameDataset.load(path)
+    from visrep.data.minari_io import load_demos
+
+    demos = load_demos(path)
+    stack = int((demos.meta.get("env") or {}).get("frame_stack") or 0)
+    return demos.to_frame_dataset(stack) if stack else demos.to_frame_dataset()
 
 
 def resolve_geometry(p: PretrainConfig, dataset: Any) -> tuple[int, int, int]:
@@ -83,7 +112,6 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     from tqdm import tqdm
 
     from visrep import checkpoint, registry
-    from visrep.data.datasets import FrameDataset
     from visrep.encoders.pretrained import build_encoder, save_encoder
     from visrep.log import Logger
     from visrep.objectives.step import objective_step
@@ -101,7 +129,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     p = cfg.pretrain
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
-    dataset = FrameDataset.load(dataset_path(p.dataset))
+    dataset = load_dataset(p.dataset)
     stack, spacing, offset = resolve_geometry(p, dataset)
     anchors = dataset.anchors(stack, spacing, offset)
     if len(anchors) < p.batch_size:
