@@ -282,3 +282,14 @@ def test_dmc_recording_stores_the_pixel_envs_frames():
         assert reward == pytest.approx(episode.rewards[t])
     state_env.close()
     pixel_env.close()
+
+
+def test_dataset_benchmark_prints_bytes_per_frame_against_raw(saved, capsys):
+    from visrep.bench.dataset import main
+
+    folder, _, card = saved
+    assert main([str(folder), "--json"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    assert result["frames"] == 12 and result["raw_uint8_bytes_per_frame"] == 3 * 84 * 84
+    assert result["bytes_per_frame_vs_raw"] == pytest.approx(card["bytes_per_frame_vs_raw"])
+    assert result["raw_step_bytes"] == 3 * 84 * 84 + 4 * (4 + 2 + 1)
