@@ -1,0 +1,10 @@
+description: >
+  CPU-scale variant of imitation/pretrain-byol-reacher_easy: the same ResNet-18 topology at a quarter of the
+  width (16 channels in the stem, 128-d pooled features, about 1/16 of the FLOPs), heads
+  hidden_dim: 512, projection_dim: 128, batch 128, 5 epochs (minutes on 2 cores). Give pretrain.dataset=RUN_DIR of
+  `visrep expert imitation/reacher_easy-expert-quick`.
+base: imitation/pretrain-byol-reacher_easy
+encoder: {width: 16}
+objective: {hidden_dim: 512, projection_dim: 128}
+pretrain: {epochs: 5, batch_size: 128, checkpoint_every_epochs: 1}
+run_name: imitation-reacher_easy-pretrain-byol-quick

@@ -1,0 +1,16 @@
+description: >
+  BYOL (EMA target + predictor, symmetric 2 - 2 cos; projector / predictor 4096 -> 256, momentum 0.99, byol-pytorch's defaults as VINN uses them) pretraining of a ResNet-18 (512-d pooled features, no head; from scratch, or
+  encoder.weights=FILE for a local weights file) on the expert demonstrations of reacher_easy, at the
+  visual-imitation study's scale: 100 epochs, batch 512, Adam 1e-3 for encoder and heads, VINN's
+  views (crop 0.6-1, colour jitter 0.3, grayscale 0.2, blur 0.2) on 84x84 frames, 3 stacked. Give
+  pretrain.dataset=RUN_DIR of `visrep expert imitation/reacher_easy-expert` (its demos/). docs/methods/ssl.md
+encoder: {name: resnet, depth: 18, feature_dim: 0}
+objective: {name: byol, lr: 0.001}
+pretrain:
+  dataset: ""
+  epochs: 100
+  batch_size: 512
+  optimizer: adam
+  lr: 0.001
+  checkpoint_every_epochs: 10
+run_name: imitation-reacher_easy-pretrain-byol
