@@ -94,6 +94,13 @@ def test_writing_leaves_minari_root_as_it_was(tmp_path, monkeypatch):
     assert not (Path.home() / ".minari" / "datasets" / "fake").exists()
 
 
+def test_a_relative_folder_round_trips(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    episodes = random_episodes((3,), size=8)
+    save_demos(Path("runs/x/demos"), episodes, "fake", {})
+    np.testing.assert_array_equal(load_demos(Path("runs/x")).frames, episodes[0].frames[:-1])
+
+
 def test_card_sizes_and_returns(saved):
     folder, episodes, card = saved
     returns = [float(np.sum(e.rewards, dtype=np.float64)) for e in episodes]

@@ -114,7 +114,7 @@ def save_demos(folder: Path, episodes: Sequence[EpisodeRecord], task: str, card:
     from gymnasium import spaces
     from minari.data_collector import EpisodeBuffer
 
-    folder = Path(folder)
+    folder = Path(folder).absolute()  # Minari joins a relative root with its own paths: give it an absolute one
     if (folder / CARD).exists():
         raise DemosError(f"{folder} already holds an expert dataset; choose another out= or remove it")
     demos = to_demos(episodes)
