@@ -46,6 +46,9 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "byol": ("visrep.objectives.byol:BYOLConfig", "visrep.objectives.byol:make_byol"),
         "simclr": ("visrep.objectives.simclr:SimCLRConfig", "visrep.objectives.simclr:make_simclr"),
         "vicreg": ("visrep.objectives.vicreg:VICRegConfig", "visrep.objectives.vicreg:make_vicreg"),
+        "sac_aux": ("visrep.objectives.dynamics:SACAuxConfig", "visrep.objectives.dynamics:make_sac_aux"),
+        "deepmdp": ("visrep.objectives.deepmdp:DeepMDPConfig", "visrep.objectives.deepmdp:make_deepmdp"),
+        "dbc": ("visrep.objectives.bisim:DBCConfig", "visrep.objectives.bisim:make_dbc"),
     },
 }
 
