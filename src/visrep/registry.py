@@ -22,9 +22,12 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "dmc": ("visrep.envs.dmc:DMCConfig", "visrep.envs.dmc:make_dmc"),
         "fake": ("visrep.envs.fake:FakeConfig", "visrep.envs.fake:make_fake"),
         "car_racing": ("visrep.envs.car_racing:CarRacingConfig", "visrep.envs.car_racing:make_car_racing"),
+        "highway": ("visrep.envs.highway:HighwayConfig", "visrep.envs.highway:make_highway"),
+        "carla": ("visrep.envs.carla:CarlaConfig", "visrep.envs.carla:make_carla"),
     },
     "encoder": {
         "conv": ("visrep.encoders.conv:ConvConfig", "visrep.encoders.conv:make_conv"),
+        "conv4": ("visrep.encoders.conv:Conv4Config", "visrep.encoders.conv:make_conv"),
         "identity": ("visrep.encoders.identity:IdentityConfig", "visrep.encoders.identity:make_identity"),
         "resnet": ("visrep.encoders.resnet:ResNetConfig", "visrep.encoders.resnet:make_resnet"),
         "vgg": ("visrep.encoders.vgg:VGGConfig", "visrep.encoders.vgg:make_vgg"),
@@ -33,6 +36,7 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
     "agent": {
         "sac": ("visrep.agents.sac:SACConfig", "visrep.agents.sac:make_sac"),
         "drqv2": ("visrep.agents.drqv2:DrQv2Config", "visrep.agents.drqv2:make_drqv2"),
+        "aic": ("visrep.agents.aic:AICConfig", "visrep.agents.aic:make_aic"),
         "ppo": ("visrep.agents.ppo:PPOConfig", "visrep.agents.ppo:make_ppo"),
         "bc": ("visrep.imitation.bc:BCConfig", "visrep.imitation.bc:make_bc"),
         "knn": ("visrep.imitation.knn:KNNConfig", "visrep.imitation.knn:make_knn"),
@@ -71,6 +75,9 @@ PARADIGMS: dict[str, Paradigm] = {
     "off_policy": Paradigm("visrep.train.off_policy:run", ("replay",),
                            "replay-buffer agents: SAC, DrQ, DrQ-v2, SAC+AE, CURL, SVEA"),
     "on_policy": Paradigm("visrep.train.on_policy:run", (), "rollout agents: PPO, raw or on a frozen encoder"),
+    "alternating": Paradigm("visrep.train.alternating:run", ("replay", "alternate"),
+                            "AIC greedy bootstrapping: ergodic representation epochs, frozen-encoder policy stage, "
+                            "collection; or stepping decoupling"),
     "imitation": Paradigm("visrep.train.imitate:run", ("imitate",),
                           "policies on expert demonstrations: BC, augmented end-to-end BC, VINN nearest neighbour"),
 }
@@ -82,6 +89,7 @@ SECTIONS: dict[str, str | type] = {
     "pretrain": "visrep.train.pretrain:PretrainConfig",
     "imitate": "visrep.train.imitate:ImitateConfig",
     "expert": "visrep.imitation.expert:ExpertConfig",
+    "alternate": "visrep.train.alternating:AlternateConfig",
 }
 
 

@@ -99,3 +99,13 @@ def adam(params, lr: float, betas: tuple[float, float] = (0.9, 0.999), weight_de
         return torch.optim.Adam(params, lr=lr, betas=betas, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError, ValueError):  # a device or dtype without a fused kernel
         return torch.optim.Adam(params, lr=lr, betas=betas, weight_decay=weight_decay)
+
+
+def actor_alpha_losses(log_prob: Tensor, q1: Tensor, q2: Tensor, log_alpha: Tensor,
+                       target_entropy: float) -> tuple[Tensor, Tensor]:
+    """SAC's actor loss alpha log pi - min(Q1, Q2) (AIC Eq. 6, alpha detached) and the temperature
+    loss alpha (-log pi - target entropy) (log pi detached), each a mean over the batch of (B, 1)."""
+    alpha = log_alpha.exp()
+    actor_loss = (alpha.detach() * log_prob - torch.min(q1, q2)).mean()
+    alpha_loss = (alpha * (-log_prob.detach() - target_entropy)).mean()
+    return actor_loss, alpha_loss

@@ -31,3 +31,10 @@ def gae(rewards: Tensor, values: Tensor, next_values: Tensor, terminated: Tensor
         running = deltas[t] + gamma * lam * not_end[t] * running
         advantages[t] = running
     return advantages, advantages + values
+
+
+def soft_td_target(reward: Tensor, discount: Tensor, target_q1: Tensor, target_q2: Tensor,
+                   next_log_prob: Tensor, alpha: Tensor) -> Tensor:
+    """SAC's soft TD target r + discount * (min(Q1', Q2') - alpha log pi(a'|s')) (AIC Eq. 5), all (B, 1);
+    ``alpha`` is used as given (detach it)."""
+    return td_target(reward, discount, torch.min(target_q1, target_q2) - alpha * next_log_prob)

@@ -3,6 +3,8 @@
 ``depth`` 3x3 convs with ``channels`` filters, stride ``first_stride`` then ``stride``, an
 activation after each; at 9x84x84 with the defaults the trunk is 32x35x35 = 39,200 wide. The head is
 Linear(39200, 50) -> LayerNorm -> tanh. The task-adaptation study's appendix also means 4 (SAC-AE's 2 + 2).
+``conv4`` (``Conv4Config``) is the AIC study's light "Conv-4" with the head every AIC encoder has:
+the map flattened (it has no pooling) -> Linear -> 1024 -> LayerNorm, no tanh (AIC Sec. 4).
 """
 
 from __future__ import annotations
@@ -38,6 +40,15 @@ class ConvConfig:
                 raise ValueError(f"encoder.{key}={getattr(self, key)} must be >= 1")
         if self.feature_dim < 0:
             raise ValueError(f"encoder.feature_dim={self.feature_dim} must be >= 0")
+
+
+@dataclass(frozen=True)
+class Conv4Config(ConvConfig):
+    """AIC's Conv-4: four 3x3 convs (DrQ geometry) with the AIC head, 1024-d + LayerNorm, no tanh."""
+
+    name: str = "conv4"
+    feature_dim: int = 1024
+    tanh: bool = False
 
 
 class ConvTrunk(nn.Module):

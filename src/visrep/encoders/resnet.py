@@ -3,7 +3,9 @@
 BasicBlock ResNet with the standard stem (7x7/2 conv, BN, ReLU, 3x3/2 max-pool), taking stacked
 frames (in_channels = obs_shape[0]). ``pool="avg"``: global average pool -> trunk 8 * width (512);
 ``pool="flatten"``: the last feature map flattened (AIC Sec. 4: "before the last pooling layer, the
-feature map is flattened"), 512x3x3 = 4608 at 84x84. Head: Linear -> 1024 -> LayerNorm (AIC).
+feature map is flattened"), 512x3x3 = 4608 at 84x84 (512x3x14 = 21,504 at 84x420); ``pool="before_last"``
+is the same (the global average pool is the ResNet's last pooling layer), the name the AIC presets use
+for every encoder. Head: Linear -> 1024 -> LayerNorm (AIC).
 Module names follow torchvision's (``conv1``, ``bn1``, ``layer1.0.conv1`` ...), so a converted
 ImageNet state dict loads from a local file (``weights``); its RGB stem is inflated to the stack.
 """
@@ -28,7 +30,7 @@ class ResNetConfig:
     feature_dim: int = 1024  # 0: no head
     layer_norm: bool = True
     tanh: bool = False
-    pool: Literal["avg", "flatten"] = "avg"
+    pool: Literal["avg", "flatten", "before_last"] = "avg"  # before_last == flatten here
     weights: str = ""  # optional local file (safetensors or torch) with trunk weights
     checkpoint: str = ""  # encoder file from `visrep pretrain` (or its run dir) to load
     freeze: bool = False  # requires_grad False + eval(): the encoder stops learning

@@ -2,7 +2,9 @@
 
 Conv config [64, M, 128, M, 256, 256, M, 512, 512, M, 512, 512, M] of 3x3 pad-1 convs (+ BN if
 ``batch_norm``) and ReLU; five 2x2 max-pools take 84x84 to a 512x2x2 map. ``pool="avg"``: adaptive
-average pool to 1x1 -> trunk 512; ``pool="flatten"``: the 2x2 map flattened -> 2048 (AIC Sec. 4).
+average pool to 1x1 -> trunk 512; ``pool="flatten"``: the 2x2 map flattened -> 2048;
+``pool="before_last"``: the fifth max-pool dropped and the 512x5x5 map flattened -> 12,800 (AIC Sec. 4
+read literally: "before the last pooling layer the feature map is flattened"; 66,560 at 84x420).
 The classifier is dropped; the head is Linear -> 1024 -> LayerNorm (AIC). Module names follow
 torchvision's (``features.0.weight`` ...), so a converted state dict loads from a local file.
 """
@@ -29,7 +31,7 @@ class VGGConfig:
     layer_norm: bool = True
     tanh: bool = False
     batch_norm: bool = False
-    pool: Literal["avg", "flatten"] = "avg"
+    pool: Literal["avg", "flatten", "before_last"] = "avg"
     weights: str = ""  # optional local file (safetensors or torch) with trunk weights
     checkpoint: str = ""  # encoder file from `visrep pretrain` (or its run dir) to load
     freeze: bool = False  # requires_grad False + eval(): the encoder stops learning
@@ -40,13 +42,16 @@ class VGGConfig:
 
 
 class VGGTrunk(nn.Module):
-    """(B, C, H, W) float in [0, 1] -> (B, 512, 1, 1) (pool="avg") or (B, 512, H/32, W/32)."""
+    """(B, C, H, W) float in [0, 1] -> (B, 512, 1, 1) (pool="avg"), (B, 512, H/32, W/32) ("flatten")
+    or (B, 512, H/16, W/16) ("before_last": the last max-pool is not built, the earlier indices keep
+    torchvision's names)."""
 
     def __init__(self, in_channels: int, depth: int, batch_norm: bool, pool: str):
         super().__init__()
         layers: list[nn.Module] = []
         channels = in_channels
-        for v in LAYERS[depth]:
+        table = LAYERS[depth][:-1] if pool == "before_last" else LAYERS[depth]  # the table ends in "M"
+        for v in table:
             if v == "M":
                 layers.append(nn.MaxPool2d(2, stride=2))
                 continue
