@@ -106,6 +106,8 @@ def test_ties_go_to_the_lower_index_in_hard_and_soft_alike():
     assert knn.knn_actions(query, keys, actions, weighting="hard").item() == pytest.approx(0.1)
     values, index = knn.nearest(knn.pairwise_distances(query, keys, "l2"), k=2)
     assert index.tolist() == [[0, 1]] and values.tolist() == [[1.0, 1.0]]
+    assert knn.nearest(knn.pairwise_distances(query, keys, "l2"), k=1)[1].tolist() == [[0]]
+    assert knn.knn_actions(query, keys, actions, weighting="soft", k=1).item() == pytest.approx(0.1)
 
 
 def test_softmin_weights_sum_to_one_and_approach_1nn_as_the_temperature_falls():
@@ -141,12 +143,25 @@ def test_l1_and_l2_differ_where_they_should():
     assert knn.pairwise_distances(query, axis, "l1").item() == knn.pairwise_distances(query, axis, "l2").item()
 
 
-def test_knn_distances_are_exact_for_a_large_index():
-    # the matmul expansion |a|^2 + |b|^2 - 2ab leaves a demonstration's distance to itself non-zero
+def test_knn_search_is_exact_for_a_large_index_with_duplicates():
+    # the matmul expansion |a|^2 + |b|^2 - 2ab alone leaves a demonstration's distance to itself
+    # non-zero (far from the origin, larger than its distance to a near neighbour)
     gen = torch.Generator().manual_seed(0)
-    keys = torch.randn(500, 64, generator=gen) * 100 + 1000
+    keys = torch.randn(2000, 64, generator=gen) * 0.01 + 1000
+    keys[1500:1600] = keys[100]  # a resting point: many identical embeddings
+    actions = torch.arange(2000, dtype=torch.float32)[:, None]
     d = knn.pairwise_distances(keys[:40], keys, "l2")
     assert (d.diagonal() == 0).all()
+    query = keys[torch.arange(0, 2000, 7)]
+    for k in (1, 5):
+        values, index = knn.search(query, keys, "l2", k)
+        brute_values, brute_index = knn.nearest(knn.pairwise_distances(query, keys, "l2"), k)
+        assert torch.equal(index, brute_index)
+        torch.testing.assert_close(values, brute_values)
+    hard = knn.knn_actions(keys, keys, actions, "l2", "hard")[:, 0]
+    expected = torch.arange(2000.0)
+    expected[1500:1600] = 100.0  # the lowest index among identical embeddings
+    assert torch.equal(hard, expected)
 
 
 # ---------------------------------------------------------------- BC and ABC
@@ -319,3 +334,13 @@ def test_an_rl_runs_encoder_is_the_frozen_encoder_of_bc_and_knn(tmp_path, datase
     bad = ["train", "imitation/fake-bc-debug", f"runs_dir={tmp_path / 'bad'}", *common, "encoder.channels=4"]
     assert main(bad) == 2
     assert "was trained with other encoder options (channels: run 8 vs config 4)" in capsys.readouterr().err
+
+
+def test_the_knn_benchmark_reports_latency_and_throughput_for_each_variant():
+    from visrep.bench import knn as bench_knn
+
+    result = bench_knn.run(batch_size=8, repeats=1, rows=300, dim=16)
+    for name in ("l2_hard", "l2_soft", "l1_hard", "l1_soft"):
+        assert result[f"{name}_ms_per_action"] > 0 and result[f"{name}_batched_actions_per_s"] > 0
+    assert result["rows"] == 300 and result["l1_batch_size"] == 8
+    json.dumps(result)  # `visrep bench knn --json` prints it

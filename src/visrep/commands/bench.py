@@ -7,7 +7,8 @@ import json
 
 from visrep import registry
 
-BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run"}
+BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run", "knn": "visrep.bench.knn:run",
+           "ssl": "visrep.bench.ssl:run"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.which == "throughput":
         result = registry.resolve(BENCHES["throughput"])(args.batch_size, args.repeats, not args.no_render)
+    elif args.which == "knn":
+        result = registry.resolve(BENCHES["knn"])(args.batch_size, args.repeats)
+    elif args.which == "ssl":  # ResNet-18 BYOL steps: --batch-size 32 is minutes on a 2-core CPU
+        result = registry.resolve(BENCHES["ssl"])(args.batch_size, args.repeats)
     else:
         result = registry.resolve(BENCHES[args.which])(args.steps, 0, not args.no_sb3)
     if args.json:

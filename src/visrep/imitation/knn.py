@@ -3,8 +3,9 @@
 The action for an observation is read from the demonstrations whose embeddings lie nearest to its
 embedding: the nearest one's action (``weighting=hard``, 1-NN) or the softmin-weighted mean of the
 ``k`` nearest (``weighting=soft``, weights ``softmax(-d / temperature)``; VINN: k = 5, temperature 1).
-Distances are L1 or L2, computed exactly (no matmul expansion), for a batch of queries at once in
-chunks. Deterministic: among equal distances the lower dataset index wins, in hard and soft alike.
+Distances are L1 or L2 and exact (L2 finds candidates by one matmul within its rounding bound, then
+ranks them by exact distance), for a batch of queries at once in chunks. Deterministic: among equal
+distances the lower dataset index wins, in hard and soft alike.
 """
 
 from __future__ import annotations
@@ -63,8 +64,38 @@ def softmin_weights(distances: Tensor, temperature: float) -> Tensor:
     return torch.softmax(-distances / temperature, dim=1)
 
 
+def search(query: Tensor, keys: Tensor, metric: str, k: int, key_sq: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """The ``k`` nearest keys of each query, exact and deterministic: (Q, k) distances, (Q, k) indices.
+
+    L2 with 0 < k < N takes the fast path: squared distances by one matmul (``|q|^2 + |x|^2 - 2 q.x``),
+    whose float32 rounding is bounded by ``tol``; every key within ``2 tol`` of the k-th such value is a
+    candidate (a superset of the true k nearest), and the candidates' exact distances decide, ties to the
+    lower index. L1 (no matmul form), k = 0 or k >= N: exact distances to every key. ``key_sq``: the keys'
+    squared norms (N,), if already known.
+    """
+    n = keys.shape[0]
+    if metric != "l2" or k <= 0 or k >= n:
+        return nearest(pairwise_distances(query, keys, metric), k)
+    query, keys = query.float(), keys.float()
+    key_sq = keys.pow(2).sum(1) if key_sq is None else key_sq
+    q_sq = query.pow(2).sum(1, keepdim=True)
+    approx = (q_sq + key_sq[None] - 2 * query @ keys.T).clamp_min_(0)  # (Q, N)
+    # |float32 error| of each squared distance <= 2 (D + 2) u (|q|^2 + |x|^2), u = 2^-24 (Higham, Sec. 3.1)
+    tol = 2 * (keys.shape[1] + 2) * 2.0**-24 * (q_sq + key_sq.max())
+    kth = approx.topk(k, dim=1, largest=False).values[:, -1:]
+    rows, cols = (approx <= kth + 2 * tol).nonzero(as_tuple=True)  # candidates, sorted by (row, index)
+    exact = (keys[cols] - query[rows]).pow(2).sum(1).sqrt()
+    # order by (row, exact distance, index): two stable sorts keep the index order among equal distances
+    order = torch.sort(exact, stable=True).indices
+    order = order[torch.sort(rows[order], stable=True).indices]
+    starts = torch.cumsum(torch.bincount(rows, minlength=query.shape[0]), 0) - torch.bincount(
+        rows, minlength=query.shape[0])
+    take = order[starts[:, None] + torch.arange(k, device=query.device)]  # every row has >= k candidates
+    return exact[take], cols[take]
+
+
 def knn_actions(query: Tensor, keys: Tensor, actions: Tensor, metric: str = "l2", weighting: str = "soft",
-                k: int = 5, temperature: float = 1.0) -> Tensor:
+                k: int = 5, temperature: float = 1.0, key_sq: Tensor | None = None) -> Tensor:
     """The VINN action for each query embedding.
 
     query: (Q, D) embeddings; keys: (N, D) demonstration embeddings; actions: (N, A) their actions.
@@ -74,11 +105,10 @@ def knn_actions(query: Tensor, keys: Tensor, actions: Tensor, metric: str = "l2"
     rows = max(1, CHUNK_ELEMENTS // max(1, keys.shape[0]))
     out = []
     for start in range(0, query.shape[0], rows):
-        d = pairwise_distances(query[start:start + rows], keys, metric)
+        values, index = search(query[start:start + rows], keys, metric, 1 if weighting == "hard" else k, key_sq)
         if weighting == "hard":
-            out.append(actions[d.argmin(dim=1)])
+            out.append(actions[index[:, 0]].float())
             continue
-        values, index = nearest(d, k)
         w = softmin_weights(values, temperature)
         out.append(torch.einsum("qk,qka->qa", w, actions[index].float()))
     return torch.cat(out) if out else actions.new_zeros((0, actions.shape[1]))
@@ -101,6 +131,7 @@ class KNNPolicy:
         self.high = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
         self.keys = torch.zeros((0, getattr(encoder, "repr_dim", 0)), device=device)
         self.actions = torch.zeros((0, action_dim), device=device)
+        self.key_sq = torch.zeros(0, device=device)
 
     def index(self, embeddings: np.ndarray | Tensor, actions: np.ndarray | Tensor) -> None:
         """embeddings (N, D) float, actions (N, A): the demonstrations the policy reads from."""
@@ -110,6 +141,7 @@ class KNNPolicy:
             raise ValueError(f"knn index: embeddings {tuple(keys.shape)} and actions {tuple(acts.shape)} must be "
                              f"(N, D) and (N, {self.actions.shape[1]})")
         self.keys, self.actions = keys, acts
+        self.key_sq = keys.pow(2).sum(1)  # the L2 fast path's squared norms, once per index
 
     @torch.no_grad()
     def act_batch(self, obs: np.ndarray | Tensor) -> Tensor:
@@ -119,7 +151,7 @@ class KNNPolicy:
         with evaluating(self.encoder):
             z = self.encoder(torch.as_tensor(obs, device=self.device))
         c = self.cfg
-        action = knn_actions(z, self.keys, self.actions, c.metric, c.weighting, c.k, c.temperature)
+        action = knn_actions(z, self.keys, self.actions, c.metric, c.weighting, c.k, c.temperature, self.key_sq)
         return torch.maximum(torch.minimum(action, self.high), self.low)
 
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
