@@ -211,6 +211,10 @@ def test_visrep_pretrain_on_expert_demos(fake_demos, tmp_path, name):
     terms = {"byol": ["byol/loss"], "simclr": ["simclr/loss", "simclr/accuracy"],
              "vicreg": ["vicreg/invariance", "vicreg/variance", "vicreg/covariance"]}[name]
     assert all(np.isfinite(float(r[k])) for r in rows for k in terms)  # what Figures 7-8 plot
+    from visrep.analysis.ssl_curves import ssl_loss_figures
+
+    figure = "ssl_vicreg_terms.png" if name == "vicreg" else "ssl_byol_simclr.png"
+    assert [p.name for p in ssl_loss_figures([run_dir], tmp_path / "figures")] == [figure]
     cfg = config.from_dict({"encoder": {"name": "resnet", "width": 4, "feature_dim": 0,
                                         "checkpoint": str(run_dir), "freeze": True}}).encoder
     encoder = build_encoder(cfg, (3, 16, 16))
