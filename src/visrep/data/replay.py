@@ -198,8 +198,26 @@ class ReplayBuffer:
         obs, next_obs: frame_dtype (B, C*S, H, W) for (C, H, W) frames, (B, D*S) for (D,) frames,
         oldest frame first. action: (B, *action_shape). reward, discount: float32 (B, 1).
         """
-        idx = self._sample_indices(batch_size)  # (B,) absolute index of each obs' latest frame
-        ep_start = self._ep_start[idx % self.capacity]
+        return self.sample_at(self._sample_indices(batch_size))
+
+    def epoch_indices(self, rng: np.random.Generator) -> np.ndarray:
+        """Every ready transition exactly once, in an order shuffled by ``rng`` (ergodic sampling).
+
+        AIC's greedy representation stage iterates the whole buffer per epoch (docs/methods/alternating.md).
+        Returns int64 (len(self),) absolute indices for ``sample_at``; valid until the next write.
+        """
+        used = min(self._num_frames, self.capacity)
+        slots = np.flatnonzero(self._ready[:used])
+        newest = self._num_frames - 1
+        return rng.permutation(newest - (newest - slots) % self.capacity)
+
+    def sample_at(self, idx: np.ndarray) -> Batch:
+        """The transitions at absolute indices ``idx`` (B,) (from ``epoch_indices``), as ``sample`` builds them."""
+        idx = np.asarray(idx, dtype=np.int64)
+        slots = idx % self.capacity
+        if idx.size == 0 or not self._ready[slots].all() or (idx < self._num_frames - self.capacity).any():
+            raise ValueError("sample_at needs indices of ready transitions still in the buffer (epoch_indices)")
+        ep_start = self._ep_start[slots]
         reward, discount, steps = self._n_step(idx)
         # one gather for obs and next_obs: a single allocation, split into two contiguous halves
         both = self._stack(np.concatenate([idx, idx + steps]), np.concatenate([ep_start, ep_start]))

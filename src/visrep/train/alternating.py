@@ -251,8 +251,8 @@ class AlternatingTrainer:
                 self.save()
             if s.stop.requested:
                 return False
-            if c["frame"] < cfg.frames:
-                s.evaluate_if_due(self.agent, self.eval_env)
+            if self.alt.mode == "stepping" and c["frame"] < cfg.frames:  # greedy: the policy moves only in
+                s.evaluate_if_due(self.agent, self.eval_env)  # policy stages, so it is evaluated after them
         return True
 
     def _run_episode(self) -> None:
