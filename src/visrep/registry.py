@@ -24,8 +24,6 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "car_racing": ("visrep.envs.car_racing:CarRacingConfig", "visrep.envs.car_racing:make_car_racing"),
         "highway": ("visrep.envs.highway:HighwayConfig", "visrep.envs.highway:make_highway"),
         "carla": ("visrep.envs.carla:CarlaConfig", "visrep.envs.carla:make_carla"),
-        "highway": ("visrep.envs.highway:HighwayConfig", "visrep.envs.highway:make_highway"),
-        "carla": ("visrep.envs.carla:CarlaConfig", "visrep.envs.carla:make_carla"),
     },
     "encoder": {
         "conv": ("visrep.encoders.conv:ConvConfig", "visrep.encoders.conv:make_conv"),
@@ -80,9 +78,6 @@ PARADIGMS: dict[str, Paradigm] = {
     "alternating": Paradigm("visrep.train.alternating:run", ("replay", "alternate"),
                             "AIC greedy bootstrapping: ergodic representation epochs, frozen-encoder policy stage, "
                             "collection; or stepping decoupling"),
-    "alternating": Paradigm("visrep.train.alternating:run", ("replay", "alternate"),
-                            "AIC greedy bootstrapping: ergodic representation epochs, frozen-encoder policy stage, "
-                            "collection; or stepping decoupling"),
     "imitation": Paradigm("visrep.train.imitate:run", ("imitate",),
                           "policies on expert demonstrations: BC, augmented end-to-end BC, VINN nearest neighbour"),
 }
@@ -94,7 +89,6 @@ SECTIONS: dict[str, str | type] = {
     "pretrain": "visrep.train.pretrain:PretrainConfig",
     "imitate": "visrep.train.imitate:ImitateConfig",
     "expert": "visrep.imitation.expert:ExpertConfig",
-    "alternate": "visrep.train.alternating:AlternateConfig",
     "alternate": "visrep.train.alternating:AlternateConfig",
 }
 
