@@ -291,6 +291,10 @@ def test_a_dataset_of_another_task_or_image_size_is_refused_in_one_line(tmp_path
     cfg = config.load("imitation/fake-bc-debug")
     with pytest.raises(ConfigError, match="is of task walker_walk, the env is fake"):
         imitate.check_fits(demos, cfg.with_section("env", FakeTask()), (6, 16, 16), (1,), 2)
+    demos.meta.update(task="fake", action_repeat=2)
+    with pytest.raises(ConfigError, match="recorded at action repeat 2, the env acts every 8 frames"):
+        imitate.check_fits(demos, cfg.with_section("env", FakeTask()), (6, 16, 16), (1,), 2, action_repeat=8)
+    imitate.check_fits(demos, cfg.with_section("env", FakeTask()), (6, 16, 16), (1,), 2, action_repeat=2)
 
 
 def test_a_resumed_bc_run_continues_exactly(tmp_path, dataset):

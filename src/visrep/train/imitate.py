@@ -77,8 +77,10 @@ def resolve_dataset(path: Path) -> Path:
     return found[-1].parent if found else path  # no dataset: load_demos says so in one line
 
 
-def check_fits(demos: Demos, cfg: Config, obs_shape: tuple, action_shape: tuple, frame_stack: int) -> None:
-    """One-line ConfigError when the dataset is of another task, image size or action size than the env."""
+def check_fits(demos: Demos, cfg: Config, obs_shape: tuple, action_shape: tuple, frame_stack: int,
+               action_repeat: int | None = None) -> None:
+    """One-line ConfigError when the dataset is of another task, image size, action size or action
+    repeat than the env (an expert acting every 2 frames is no demonstration for a policy acting every 8)."""
     task, env_task = demos.meta.get("task"), getattr(cfg.env, "task", None)
     if task and env_task and task != env_task:
         raise ConfigError(f"imitate.dataset {cfg.imitate.dataset} is of task {task}, the env is {env_task}; "
@@ -89,6 +91,10 @@ def check_fits(demos: Demos, cfg: Config, obs_shape: tuple, action_shape: tuple,
     if tuple(demos.actions.shape[1:]) != tuple(action_shape):
         raise ConfigError(f"imitate.dataset actions are {tuple(demos.actions.shape[1:])}, the env's "
                           f"{tuple(action_shape)}; is it this env's dataset?")
+    recorded = demos.meta.get("action_repeat")
+    if recorded is not None and action_repeat is not None and int(recorded) != int(action_repeat):
+        raise ConfigError(f"imitate.dataset was recorded at action repeat {recorded}, the env acts every "
+                          f"{action_repeat} frames; set env.action_repeat={recorded}")
 
 
 def with_rl_encoder(cfg: Config, obs_shape: tuple, run_dir: Path) -> Config:
@@ -113,7 +119,8 @@ class ImitationTrainer:
         space = self.eval_env.observation_space
         self.frame_stack = int(self.eval_env.get_wrapper_attr("frame_stack"))
         self.demos = load_dataset(cfg.imitate)
-        check_fits(self.demos, cfg, space.shape, self.eval_env.action_space.shape, self.frame_stack)
+        check_fits(self.demos, cfg, space.shape, self.eval_env.action_space.shape, self.frame_stack,
+                   int(self.eval_env.get_wrapper_attr("action_repeat")))
         self.agent = build_agent(with_rl_encoder(cfg, space.shape, run_dir), space, self.eval_env.action_space,
                                  self.device)
         self.rng = np.random.default_rng(cfg.seed)  # batch rows

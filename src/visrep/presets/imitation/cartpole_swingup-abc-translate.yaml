@@ -1,0 +1,7 @@
+description: >
+  Augmented end-to-end BC (ABC, the study's Sec. 4.1): a ResNet-18 from scratch and the BC-MLP trained together by MSE, every batch
+  augmented by translation by at most 20 % of width / height, 120k gradient steps on imitation/cartpole_swingup-expert. docs/methods/imitation.md
+base: imitation/cartpole_swingup-bc
+encoder: {name: resnet, depth: 18, feature_dim: 0, checkpoint: "", freeze: false}
+agent: {augment: translate, translate_frac: 0.2}
+run_name: imitation-cartpole_swingup-abc-translate
