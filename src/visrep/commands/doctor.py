@@ -25,6 +25,7 @@ def main(args: argparse.Namespace) -> int:
         "cuda": torch.cuda.is_available(),
         "bf16_matmul_speedup": _bf16_speedup(),
         "native_kernels": accel.status(),  # a failed build: its first error and the log path
+        "carla_server": carla_server_status(),  # reachable? (VISREP_CARLA_HOST / VISREP_CARLA_PORT)
         "suites": check_suites(),
     }
     if args.json:
@@ -39,6 +40,13 @@ def main(args: argparse.Namespace) -> int:
         status = "ok  " if suite.get("ok") else "FAIL"
         print(f"  [{status}] {suite.get('suite')}: {suite.get('detail')}")
     return 0 if all(s.get("ok") or s.get("optional") for s in report["suites"]) else 1
+
+
+def carla_server_status() -> dict:
+    from visrep.envs.carla import server_status
+
+    return server_status(os.environ.get("VISREP_CARLA_HOST", "localhost"),
+                         int(os.environ.get("VISREP_CARLA_PORT", "2000")))
 
 
 def _bf16_speedup(n: int = 1024) -> float:

@@ -14,6 +14,8 @@ FPS_STEPS = 20  # agent steps timed per suite: enough for a stable rate, well un
 REQUIREMENTS = {
     "dmc": ("dm_control", "pip install 'visrep[dmc]'"),
     "car_racing": ("Box2D", "pip install 'visrep[box2d]'"),
+    "highway": ("highway_env", "pip install 'visrep[driving]'"),
+    "carla": ("carla", "pip install 'visrep[carla]' (and a CARLA server)"),
 }
 
 
