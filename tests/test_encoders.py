@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from safetensors.torch import save_file
@@ -10,9 +12,9 @@ from torch import nn
 from visrep import config, registry
 from visrep.encoders import make_encoder
 from visrep.encoders.base import count_parameters, load_local_weights
-from visrep.encoders.conv import ConvConfig
+from visrep.encoders.conv import Conv4Config, ConvConfig
 from visrep.encoders.identity import IdentityConfig
-from visrep.encoders.resnet import ResNetConfig
+from visrep.encoders.resnet import BLOCKS, ResNetConfig
 from visrep.encoders.vgg import VGGConfig
 
 PIXELS = (9, 84, 84)
@@ -292,3 +294,68 @@ def test_encoder_maps_and_flat_features_agree():
     assert no_head.encode_trunk(obs).ndim == 2  # an identity head needs flat features
     nchw = make_conv(ConvConfig(depth=2, channels=8, feature_dim=6), (3, 20, 20))
     assert nchw.encode_trunk(obs.contiguous()).shape == (4, nchw.trunk_dim)  # an NCHW map: a free flat view
+
+
+# ---------------------------------------------------------------- AIC's heavy encoders (Sec. 4)
+def out_size(size: int, kernel: int, stride: int, padding: int) -> int:
+    """Spatial size after a conv / pool (floor mode)."""
+    return (size + 2 * padding - kernel) // stride + 1
+
+
+def resnet_map(h: int, w: int) -> tuple[int, int]:
+    """7x7/2 pad-3 stem, 3x3/2 pad-1 max-pool, then stride-2 3x3 pad-1 convs opening stages 2-4."""
+    sizes = []
+    for size in (h, w):
+        size = out_size(out_size(size, 7, 2, 3), 3, 2, 1)
+        for _ in range(3):
+            size = out_size(size, 3, 2, 1)
+        sizes.append(size)
+    return sizes[0], sizes[1]
+
+
+def vgg_map(h: int, w: int, pools: int) -> tuple[int, int]:
+    return h // 2**pools, w // 2**pools  # 3x3 pad-1 convs keep the size, each 2x2/2 pool floors a half
+
+
+def aic_head(trunk_dim: int) -> int:
+    return trunk_dim * 1024 + 1024 + 2 * 1024  # Linear -> 1024 (+ bias), LayerNorm (weight + bias)
+
+
+STEM_9 = conv(9, 64, 7, bias=False) - conv(3, 64, 7, bias=False)  # a 9-channel stack's extra stem weights
+CONV4 = (9 * 32 * 9 + 32) + 3 * (32 * 32 * 9 + 32)  # DrQ geometry: 3x3, 32 ch, stride 2 then 1
+
+
+@pytest.mark.parametrize("shape", [(9, 84, 84), (9, 84, 420)], ids=["84x84", "84x420"])
+@pytest.mark.parametrize("name", ["conv4", "vgg11", "resnet18", "resnet34"])
+def test_aic_encoders_flatten_before_the_last_pooling_layer(name, shape):
+    # trunks built for real with feature_dim=0 (a 1024 head over up to 227k inputs is slow to
+    # initialise); the head's count, Linear + LayerNorm, is then the formula aic_head
+    _, h, w = shape
+    if name == "conv4":
+        cfg, trunk = Conv4Config(feature_dim=0), CONV4
+        mh, mw = out_size(h, 3, 2, 0) - 6, out_size(w, 3, 2, 0) - 6  # three stride-1 unpadded convs
+        trunk_dim = 32 * mh * mw
+    elif name == "vgg11":
+        cfg = VGGConfig(pool="before_last", feature_dim=0)
+        trunk = sum(conv(a, b, 3) for a, b in VGG11_WIDTHS) + (9 - 3) * 64 * 9
+        trunk_dim = 512 * math.prod(vgg_map(h, w, pools=4))  # the fifth max-pool is not applied
+    else:
+        depth = int(name[-2:])
+        cfg = ResNetConfig(depth=depth, pool="before_last", feature_dim=0)
+        trunk = resnet_trunk(BLOCKS[depth]) + STEM_9
+        trunk_dim = 512 * math.prod(resnet_map(h, w))  # the global average pool is not applied
+    encoder = make_encoder(cfg, shape)
+    assert encoder.trunk_dim == trunk_dim and count_parameters(encoder.trunk) == trunk
+    expected = {("conv4", 84): 39_200, ("conv4", 420): 227_360, ("vgg11", 84): 12_800, ("vgg11", 420): 66_560,
+                ("resnet18", 84): 4_608, ("resnet18", 420): 21_504, ("resnet34", 84): 4_608,
+                ("resnet34", 420): 21_504}
+    assert trunk_dim == expected[(name, w)]  # totals with the head: docs/methods/encoders.md
+
+
+def test_aic_head_count_is_linear_plus_layer_norm():
+    encoder = make_encoder(ResNetConfig(pool="before_last", width=8), SMALL)  # 64 x 1 x 1 map at 32x32
+    assert encoder.trunk_dim == 64 and encoder.repr_dim == 1024
+    assert count_parameters(encoder.head) == aic_head(64)
+    assert isinstance(encoder.head[-1], nn.LayerNorm) and len(encoder.head) == 2  # no tanh (AIC)
+    conv4 = make_encoder(Conv4Config(channels=4), (9, 16, 16))
+    assert conv4.trunk_dim == 4 * 1 * 1 and count_parameters(conv4.head) == aic_head(4) and len(conv4.head) == 2

@@ -57,6 +57,7 @@ class AICConfig:
     trans_weight: float = 1.0  # weight of L_trans in Eq. 14; 0 is the "AIC w/o L_trans" ablation
     distill_eps: float = 1e-3  # Eq. 11's loose factor epsilon
     dynamics_hidden_dim: int = 1024
+    dynamics_state: bool = True  # include L_state (P's latent next-state term of Eq. 12)
     grad_clip: float = 0.0  # 0: off
 
     def __post_init__(self) -> None:
@@ -201,7 +202,8 @@ class AIC:
         with torch.no_grad(), evaluating(self.encoder):
             next_z = self._encode(self.encoder, batch.next_obs)  # P's target s^o_{t+1}: stop-gradient
         with autocast(self.device, self.precision):  # the heads return fp32 losses
-            loss, dyn_metrics = self.dynamics.loss(z, batch.action, batch.reward, next_z, batch.next_obs)
+            loss, dyn_metrics = self.dynamics.loss(z, batch.action, batch.reward, next_z, batch.next_obs,
+                                                   transition=self.cfg.dynamics_state)
         metrics.update(dyn_metrics)
         if self.cfg.trans_weight > 0:
             with torch.no_grad():
