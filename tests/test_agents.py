@@ -206,14 +206,14 @@ def test_drqv2_update_and_targets():
         torch.testing.assert_close(agent.critic_target.state_dict()[name], 0.99 * old_target[name] + 0.01 * p.detach())
 
 
-def record_gradient_phases(agent) -> dict[str, dict[str, set]]:
+def record_gradient_phases(agent, optimizers: dict, extra: dict | None = None) -> dict[str, dict[str, set]]:
     """Hooks that record, per optimizer phase of a real ``update``, which parts received a gradient.
 
     A phase starts when that optimizer zeroes its gradients (each step does, before its backward);
-    every parameter hook then files its part under the running phase."""
-    phases: dict[str, dict[str, set]] = {"critic": {}, "actor": {}}
+    every parameter hook then files its part under the running phase. ``extra``: single tensors."""
+    phases: dict[str, dict[str, set]] = {phase: {} for phase in optimizers}
     running = [None]
-    for phase, opt in (("critic", agent.critic_opt), ("actor", agent.actor_opt)):
+    for phase, opt in optimizers.items():
         zero_grad = opt.zero_grad
 
         def start(*args, _phase=phase, _zero_grad=zero_grad, **kwargs):
@@ -222,15 +222,31 @@ def record_gradient_phases(agent) -> dict[str, dict[str, set]]:
 
         opt.zero_grad = start
     parts = {"trunk": agent.encoder.trunk, "head": agent.encoder.head, "critic": agent.critic, "actor": agent.actor}
-    for part, module in parts.items():
-        for name, p in module.named_parameters():
+    named = {part: list(module.named_parameters()) for part, module in parts.items()}
+    named.update({part: [(part, tensor)] for part, tensor in (extra or {}).items()})
+    for part, params in named.items():
+        for name, p in params:
             p.register_hook(lambda grad, _part=part, _name=name: phases[running[0]].setdefault(_part, set()).add(_name))
     return phases
 
 
+def test_sac_real_update_sends_each_loss_to_its_own_parts():
+    agent = sac()
+    phases = record_gradient_phases(agent, {"critic": agent.critic_opt, "actor": agent.actor_opt,
+                                            "alpha": agent.alpha_opt}, extra={"log_alpha": agent.log_alpha})
+    agent.update(pixel_batch(), step=2)  # critic, actor and alpha steps
+    counts = {part: len(list(module.parameters())) for part, module in
+              (("trunk", agent.encoder.trunk), ("head", agent.encoder.head), ("critic", agent.critic))}
+    assert {part: len(names) for part, names in phases["critic"].items()} == counts, phases["critic"]
+    # the actor (and its own head on detached trunk features) only: no encoder, no critic weight (SAC-AE Sec. 6)
+    actor_count = len(list(agent.actor.parameters()))
+    assert {part: len(names) for part, names in phases["actor"].items()} == {"actor": actor_count}
+    assert set(phases["alpha"]) == {"log_alpha"}, phases["alpha"]
+
+
 def test_drqv2_real_update_isolates_the_actor_from_encoder_and_critic():
     agent = drqv2()
-    phases = record_gradient_phases(agent)
+    phases = record_gradient_phases(agent, {"critic": agent.critic_opt, "actor": agent.actor_opt})
     agent.update(pixel_batch(), step=10)
     counts = {part: len(list(module.named_parameters())) for part, module in
               (("trunk", agent.encoder.trunk), ("head", agent.encoder.head), ("critic", agent.critic))}
