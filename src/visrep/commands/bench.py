@@ -8,7 +8,7 @@ import json
 from visrep import registry
 
 BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run", "knn": "visrep.bench.knn:run",
-           "ssl": "visrep.bench.ssl:run"}
+           "ssl": "visrep.bench.ssl:run", "aic": "visrep.bench.aic:run"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,6 +28,8 @@ def main(args: argparse.Namespace) -> int:
         result = registry.resolve(BENCHES["knn"])(args.batch_size, args.repeats)
     elif args.which == "ssl":  # ResNet-18 BYOL steps: --batch-size 32 is minutes on a 2-core CPU
         result = registry.resolve(BENCHES["ssl"])(args.batch_size, args.repeats)
+    elif args.which == "aic":  # ResNet-18 SAC update / AIC representation step: try --batch-size 16 on 2 cores
+        result = registry.resolve(BENCHES["aic"])(args.batch_size, args.repeats)
     else:
         result = registry.resolve(BENCHES[args.which])(args.steps, 0, not args.no_sb3)
     if args.json:
