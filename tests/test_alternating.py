@@ -128,7 +128,7 @@ class StandInAgent:
         loss.backward()
         self.rep_opt.step()
         self._maybe_stop("represent")
-        return {"encoder/loss": loss.item()}
+        return {"representation/loss": loss.item()}
 
     def update(self, batch, step):
         self.calls.append(("policy", self.trainable(), len(batch.obs)))
@@ -256,13 +256,33 @@ def test_stepping_decoupling_updates_encoder_then_policy_every_step(tmp_path, st
     kinds = [(k, trainable) for k, trainable, _ in t.agent.calls]
     assert kinds == [("represent", True), ("policy", False)] * 41  # frames 60..100, as the off-policy loop
     assert not (t.run_dir / "stages.csv").exists() and not (t.run_dir / "epochs.csv").exists()
-    assert "encoder/loss" in rows(t.run_dir, "train")[-1] and "critic/loss" in rows(t.run_dir, "train")[-1]
+    assert "representation/loss" in rows(t.run_dir, "train")[-1] and "critic/loss" in rows(t.run_dir, "train")[-1]
 
 
 def test_refusals_are_one_line(tmp_path, standin):
-    with pytest.raises(ConfigError, match="convergence_key='nope'.*encoder/loss"):
+    with pytest.raises(ConfigError, match="convergence_key='nope'.*representation/loss"):
         trainer(tmp_path / "a", "alternate.convergence_key=nope").run()
     with pytest.raises(ConfigError, match="seed_frames > 0"):
         trainer(tmp_path / "b", "seed_frames=0")
     with pytest.raises(ConfigError, match="checkpoint_replay=true"):
         trainer(tmp_path / "c", "checkpoint_replay=false")
+
+
+def test_the_real_aic_agent_runs_the_schedule_and_its_policy_stage_leaves_the_encoder_alone(tmp_path):
+    pytest.importorskip("visrep.agents.aic")
+    t = trainer(tmp_path, "agent.name=aic", "agent.batch_size=16", "agent.hidden_dim=32",
+                "agent.dynamics_hidden_dim=32", "encoder.name=conv4", "encoder.feature_dim=16", "frames=120",
+                "alternate.policy_updates=3", "alternate.max_epochs=2")
+    seen, update = [], t.agent.update
+
+    def recording_update(batch, step):
+        seen.append({k: v.clone() for k, v in t.agent.encoder.state_dict().items()})
+        return update(batch, step)
+
+    t.agent.update = recording_update
+    assert t.run()["frame"] == 120
+    assert len(seen) == 6
+    for stage in (seen[:3], seen[3:]):
+        assert all(torch.equal(stage[0][k], s[k]) for s in stage[1:] for k in s)
+    assert any(not torch.equal(seen[0][k], seen[3][k]) for k in seen[0])  # trained between the stages
+    assert {r["stage"] for r in rows(t.run_dir, "stages")} == {"collect", "represent", "policy"}

@@ -53,7 +53,7 @@ class AlternateConfig:
     min_epochs: int = 2  # epochs before convergence may be declared
     max_epochs: int = 20  # cap on epochs per representation stage
     tolerance: float = 0.01  # converged: (L_{e-1} - L_e) / |L_{e-1}| < tolerance, L = epoch mean
-    convergence_key: str = "encoder/loss"  # representation_update metric the rule reads
+    convergence_key: str = "representation/loss"  # representation_update metric the rule reads (AIC: Eq. 14)
     policy_updates: int = 5_000  # agent.update steps per policy stage (S in Alg. 1)
     checkpoint_every_updates: int = 0  # also checkpoint inside stages; 0: stage ends / episode ends only
 
