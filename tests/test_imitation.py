@@ -21,7 +21,7 @@ from visrep.encoders.pretrained import read_header
 from visrep.envs.fake import FakeConfig, make_fake
 from visrep.errors import ConfigError
 from visrep.imitation import bc, knn
-from visrep.imitation.embed import cached_embeddings, embed
+from visrep.imitation.embed import cached_embeddings, embed, weights_hash
 from visrep.train import imitate
 from visrep.train.builders import build_agent, build_eval_env
 from visrep.train.evaluate import evaluate
@@ -248,6 +248,11 @@ def test_embeddings_are_cached_by_dataset_and_encoder_weights(tmp_path):
     assert other != path and not np.array_equal(moved, z)
     _, subset = cached_embeddings(policy.encoder, demos.select(demos.episode < 2), 2, tmp_path)
     assert subset not in (path, other)
+    # BatchNorm's 0-d num_batches_tracked is hashed too (a ResNet encoder)
+    norm = torch.nn.BatchNorm2d(3)
+    first = weights_hash(norm)
+    norm.num_batches_tracked += 1
+    assert weights_hash(norm) != first
 
 
 # ---------------------------------------------------------------- the loop, the CLI, resume
