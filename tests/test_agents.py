@@ -1,7 +1,6 @@
 """SAC / DrQ / DrQ-v2: finite updates, gradient isolation, target nets move by tau only."""
 
 import copy
-import sys
 
 import gymnasium as gym
 import numpy as np
@@ -123,15 +122,12 @@ def test_sac_bf16_losses_track_fp32_on_the_same_weights_and_batch():
 
 
 def _forget_kernel_probes() -> None:
-    """Clear the cached "is the fused bf16 kernel usable" probe, wherever the module lives now."""
-    for module in list(sys.modules.values()):
-        probe = getattr(module, "fused_available", None)
-        if hasattr(probe, "cache_clear"):
-            probe.cache_clear()
+    """Clear the cached "is the fused bf16 kernel usable" probe."""
+    from visrep.accel import fused
+
+    fused.fused_available.cache_clear()
 
 
-@pytest.mark.xfail(strict=True, reason="fused_available() probes with torch.randn on the global RNG: a "
-                   "process's first bf16 update draws other noise (fix: a local torch.Generator)")
 def test_first_bf16_update_of_a_process_draws_what_any_other_would():
     torch.manual_seed(0)
     cfg = SACConfig(batch_size=8, hidden_dim=32, augment="shift")

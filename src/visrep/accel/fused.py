@@ -29,8 +29,9 @@ def fused_available() -> bool:
     if not (torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")):
         return False
     try:
-        x = torch.randn(1, 2, 5, 5).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
-        w = torch.randn(3, 2, 3, 3).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        probe = torch.Generator().manual_seed(0)  # its own generator: the probe must not move the run's RNG
+        x = torch.randn(1, 2, 5, 5, generator=probe).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        w = torch.randn(3, 2, 3, 3, generator=probe).to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
         out = torch.ops.mkldnn._convolution_pointwise(x, w, None, [0, 0], [1, 1], [1, 1], 1, "relu", [], "")
         return bool(torch.allclose(out.float(), torch.relu(torch.nn.functional.conv2d(x, w)).float(), atol=1e-2))
     except (RuntimeError, TypeError):
