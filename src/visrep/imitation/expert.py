@@ -133,8 +133,8 @@ def record_from_run(run_dir: Path, expert: ExpertConfig, checkpoint_path: Path |
         env.close()
     out = Path(expert.out) if expert.out else Path(run_dir) / "demos"
     card = {
-        "expert": {"run_dir": str(run_dir), "checkpoint": str(path), "agent": cfg.agent.name,
-                   "frames_trained": frames_trained, "deterministic": expert.deterministic},
+        "expert": {"run_dir": str(Path(run_dir).absolute()), "checkpoint": str(path.absolute()),
+                   "agent": cfg.agent.name, "frames_trained": frames_trained, "deterministic": expert.deterministic},
         "env": dataclasses.asdict(pixel_env_config(env_cfg)),
         "expert_env": dataclasses.asdict(env_cfg),
         "action_repeat": action_repeat,
