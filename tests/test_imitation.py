@@ -339,6 +339,7 @@ def test_an_rl_runs_encoder_is_the_frozen_encoder_of_bc_and_knn(tmp_path, datase
         for key, value in rl_state["encoder"].items():
             torch.testing.assert_close(encoder[key], value, rtol=0, atol=0, msg=key)
         assert read_header(run / "source_encoder")["source"] == str(checkpoint.latest(rl_run))
+    assert main(["eval", str(run), "episodes=1"]) == 0  # the run's config names the exported encoder file
     capsys.readouterr()
     bad = ["train", "imitation/fake-bc-debug", f"runs_dir={tmp_path / 'bad'}", *common, "encoder.channels=4"]
     assert main(bad) == 2

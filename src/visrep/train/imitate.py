@@ -98,13 +98,19 @@ def check_fits(demos: Demos, cfg: Config, obs_shape: tuple, action_shape: tuple,
 
 
 def with_rl_encoder(cfg: Config, obs_shape: tuple, run_dir: Path) -> Config:
-    """``cfg`` with an RL run dir in ``encoder.checkpoint`` replaced by the encoder file exported from it."""
+    """``cfg`` with an RL run dir in ``encoder.checkpoint`` replaced by the encoder file exported from it.
+
+    The run's ``config.yaml`` is pointed at that file too (the file's header names the RL checkpoint), so
+    ``visrep eval`` and ``--resume`` build the same encoder without reading the RL run again."""
     from visrep.imitation.rl_encoder import export_rl_encoder, is_rl_run
+    from visrep.rundir import load_run_config
 
     source = getattr(cfg.encoder, "checkpoint", "")
     if not source or not is_rl_run(source):
         return cfg
     file = export_rl_encoder(source, cfg.encoder, obs_shape, Path(run_dir) / "source_encoder")
+    if (Path(run_dir) / "config.yaml").is_file():
+        load_run_config(run_dir, [f"encoder.checkpoint={file}"])
     return cfg.with_section("encoder", dataclasses.replace(cfg.encoder, checkpoint=str(file)))
 
 
