@@ -24,6 +24,7 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "car_racing": ("visrep.envs.car_racing:CarRacingConfig", "visrep.envs.car_racing:make_car_racing"),
         "highway": ("visrep.envs.highway:HighwayConfig", "visrep.envs.highway:make_highway"),
         "carla": ("visrep.envs.carla:CarlaConfig", "visrep.envs.carla:make_carla"),
+        "vizdoom": ("visrep.envs.vizdoom:VizDoomConfig", "visrep.envs.vizdoom:make_vizdoom"),
     },
     "encoder": {
         "conv": ("visrep.encoders.conv:ConvConfig", "visrep.encoders.conv:make_conv"),
@@ -36,6 +37,7 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
     "agent": {
         "sac": ("visrep.agents.sac:SACConfig", "visrep.agents.sac:make_sac"),
         "drqv2": ("visrep.agents.drqv2:DrQv2Config", "visrep.agents.drqv2:make_drqv2"),
+        "dqn": ("visrep.agents.dqn:DQNConfig", "visrep.agents.dqn:make_dqn"),
         "aic": ("visrep.agents.aic:AICConfig", "visrep.agents.aic:make_aic"),
         "ppo": ("visrep.agents.ppo:PPOConfig", "visrep.agents.ppo:make_ppo"),
         "bc": ("visrep.imitation.bc:BCConfig", "visrep.imitation.bc:make_bc"),

@@ -8,7 +8,8 @@ import json
 from visrep import registry
 
 BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run", "knn": "visrep.bench.knn:run",
-           "ssl": "visrep.bench.ssl:run", "aic": "visrep.bench.aic:run"}
+           "ssl": "visrep.bench.ssl:run", "aic": "visrep.bench.aic:run",
+           "vizdoom": "visrep.bench.vizdoom:run"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +31,8 @@ def main(args: argparse.Namespace) -> int:
         result = registry.resolve(BENCHES["ssl"])(args.batch_size, args.repeats)
     elif args.which == "aic":  # ResNet-18 SAC update / AIC representation step: try --batch-size 16 on 2 cores
         result = registry.resolve(BENCHES["aic"])(args.batch_size, args.repeats)
+    elif args.which == "vizdoom":  # env steps/s with / without render, DQN ResNet-18 update bf16+CL vs fp32
+        result = registry.resolve(BENCHES["vizdoom"])(args.batch_size, args.repeats, args.steps)
     else:
         result = registry.resolve(BENCHES[args.which])(args.steps, 0, not args.no_sb3)
     if args.json:

@@ -16,26 +16,38 @@ def evaluate(agent, env, episodes: int, seed: int, step: int, video_path: Path |
     """Run ``episodes`` episodes with the policy mean; record the first as mp4 if ``video_path``.
 
     The eval env's reward is the true reward (a shaped training reward lives in info["train_reward"]).
-    Returns return_mean/std/min/max, length_mean and the list of returns.
+    Returns return_mean/std/min/max, length_mean and the list of returns; where the env reports
+    ``info["survival_steps"]`` (VizDoom: agent steps alive) also survival_mean/std/min/max of its value
+    at each episode's end.
     """
-    returns, lengths, frames = [], [], []
+    returns, lengths, frames, survival = [], [], [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=episode_seed(seed + 7_919, i))
         done, total, length = False, 0.0, 0
         while not done:
             if video_path is not None and i == 0:
                 frames.append(env.render())
-            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, step, eval_mode=True))
+            obs, reward, terminated, truncated, info = env.step(agent.act(obs, step, eval_mode=True))
             total += float(reward)
             length += 1
             done = terminated or truncated
         returns.append(total)
         lengths.append(length)
+        if "survival_steps" in info:
+            survival.append(float(info["survival_steps"]))
     if video_path is not None and frames:
         write_video(video_path, frames)
-    r = np.asarray(returns)
-    return {"return_mean": float(r.mean()), "return_std": float(r.std()), "return_min": float(r.min()),
-            "return_max": float(r.max()), "length_mean": float(np.mean(lengths)), "returns": returns}
+    result = {**spread("return", returns), "length_mean": float(np.mean(lengths)), "returns": returns}
+    if survival:
+        result.update(spread("survival", survival))
+    return result
+
+
+def spread(name: str, values: list[float]) -> dict[str, float]:
+    """``{name}_mean/std/min/max`` of ``values`` (population std, as the study's tables)."""
+    v = np.asarray(values, dtype=np.float64)
+    return {f"{name}_mean": float(v.mean()), f"{name}_std": float(v.std()), f"{name}_min": float(v.min()),
+            f"{name}_max": float(v.max())}
 
 
 def write_video(path: Path, frames: list[np.ndarray], fps: int = 30) -> None:
