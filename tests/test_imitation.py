@@ -352,5 +352,6 @@ def test_the_knn_benchmark_reports_latency_and_throughput_for_each_variant():
     result = bench_knn.run(batch_size=8, repeats=1, rows=300, dim=16)
     for name in ("l2_hard", "l2_soft", "l1_hard", "l1_soft"):
         assert result[f"{name}_ms_per_action"] > 0 and result[f"{name}_batched_actions_per_s"] > 0
+        assert result[f"{name}_ms_per_action_1thread"] > 0
     assert result["rows"] == 300 and result["l1_batch_size"] == 8
     json.dumps(result)  # `visrep bench knn --json` prints it

@@ -1,7 +1,8 @@
 """VINN nearest-neighbour action latency over an index of 50k x 512 embeddings (issue 13, "Performance").
 
 For each metric (L2, L1) and weighting (hard 1-NN, softmin over k = 5): milliseconds per action for
-one query, and actions per second for a batch of queries (L1: at most ``L1_BATCH``), both on the
+one query (with torch's threads and with one), and actions per second for a batch of queries (L1: at
+most ``L1_BATCH``), both on the
 search alone (the encoder's pass is the encoder's cost). For reference, a naive L2 1-NN by the matmul
 expansion alone (``|a|^2 + |b|^2 - 2ab``: fast but inexact, a demonstration's distance to itself is
 not 0), which the policy refines by exact distances on its candidates.
@@ -51,6 +52,12 @@ def run(batch_size: int = 256, repeats: int = 5, rows: int = 50_000, dim: int = 
                 result[f"{name}_ms_per_action"] = 1e3 * _best_seconds(lambda: act(one), repeats)
                 seconds = _best_seconds(lambda q=queries: act(q), repeats)
                 result[f"{name}_batched_actions_per_s"] = len(queries) / seconds
+                threads = torch.get_num_threads()
+                torch.set_num_threads(1)  # one query is a chain of small ops: thread sync can cost more than it saves
+                try:
+                    result[f"{name}_ms_per_action_1thread"] = 1e3 * _best_seconds(lambda: act(one), repeats)
+                finally:
+                    torch.set_num_threads(threads)
 
         def matmul_l2() -> torch.Tensor:
             d = torch.cdist(batch, keys, compute_mode="use_mm_for_euclid_dist")
