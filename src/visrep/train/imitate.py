@@ -38,6 +38,8 @@ from visrep.train.session import Session
 from visrep.types import Batch
 from visrep.utils import generator_state, resolve_device, set_generator_state
 
+POLICIES = ("bc", "knn")  # agent rows this loop can train: BC / ABC (imitation/bc.py), VINN (imitation/knn.py)
+
 
 @dataclass(frozen=True)
 class ImitateConfig:
@@ -124,6 +126,9 @@ class ImitationTrainer:
         self.eval_env = build_eval_env(cfg)
         space = self.eval_env.observation_space
         self.frame_stack = int(self.eval_env.get_wrapper_attr("frame_stack"))
+        if cfg.agent.name not in POLICIES:
+            raise ConfigError(f"paradigm=imitation trains an imitation policy, not agent.name={cfg.agent.name}; "
+                              f"choose agent.name={' or '.join(POLICIES)}")
         self.demos = load_dataset(cfg.imitate)
         check_fits(self.demos, cfg, space.shape, self.eval_env.action_space.shape, self.frame_stack,
                    int(self.eval_env.get_wrapper_attr("action_repeat")))
