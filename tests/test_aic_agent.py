@@ -131,7 +131,11 @@ def test_adaptor_adds_a_1x1_conv_on_the_conv_output_grid(padding):
     x = torch.randn(2, 3, 11, 11)
     crop = x if padding else x[..., 1:-1, 1:-1]
     expected = net[0](x) + nn.functional.conv2d(crop, beta, stride=2)  # Eq. 1: theta * x + beta * x
-    torch.testing.assert_close(fm.momentum(x), expected)
+    fm.adaptors[0].weight.requires_grad_(True)
+    torch.testing.assert_close(fm.momentum(x), expected)  # side by side (a graph for beta)
+    with torch.no_grad():
+        torch.testing.assert_close(fm.momentum(x), expected)  # beta folded into the centre tap
+    assert list(fm.momentum.state_dict()) == list(net.state_dict())  # keys (and EMA pairs) unchanged
 
 
 # ---------------------------------------------------------------- Eq. 2

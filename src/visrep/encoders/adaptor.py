@@ -2,13 +2,13 @@
 
 f^m is a momentum copy theta^m of the online encoder f^o in which every 3x3 conv gets a parallel 1x1
 conv adaptor beta_l: x_{l+1} = theta^m_l * x_l + beta_l * x_l (Eq. 1). The copy keeps f^o's exact
-architecture (same modules, same state-dict keys), so Eq. 2 is one ``visrep.ops.soft_update_`` of the
-copy towards f^o and a loaded encoder part syncs into it (``target_networks``). The adaptors live beside
-it (``adaptors``) and join the copy's convs through forward hooks; they start at zero, so f^m equals its
-momentum copy at the start (the paper states no initialisation; zero is the adapter convention that
-leaves the copied network's function intact). Only the adaptors take gradients: theta^m moves by EMA
-alone. The fused conv + ReLU kernel reads a conv's weight directly and would skip the adaptor, so the
-copy's trunk runs its eager path (``fuse_relu`` off).
+architecture and state-dict keys (each 3x3 conv is swapped for an ``AdaptedConv2d`` holding the same
+parameters), so Eq. 2 is one ``visrep.ops.soft_update_`` of the copy towards f^o and a loaded encoder
+part syncs into it (``target_networks``). The adaptors are registered beside it (``adaptors``). They
+start at zero, so f^m equals its momentum copy at the start (the paper states no initialisation; zero
+is the adapter convention that leaves the copied network's function intact). Only the adaptors take
+gradients: theta^m moves by EMA alone. The fused conv + ReLU kernel reads a conv's weight directly and
+would skip the adaptor, so the copy's trunk runs its eager path (``fuse_relu`` off).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from typing import Literal
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional
 
 from visrep.ops import soft_update_
 
@@ -40,21 +41,39 @@ def momentum_source_weight(tau: float, convention: Convention) -> float:
     raise ValueError(f"momentum_convention={convention!r}; choose printed or usual")
 
 
-class _AddAdaptor:
-    """Forward hook on a 3x3 conv: output + adaptor(input), the adaptor reading the input on the conv's
-    output grid (a 1x1 conv at the conv's stride over the input cropped by k // 2 - padding per side).
+class _Held:
+    """Holds a module without registering it (the adaptor is registered once, in ``adaptors``), so the
+    adapted conv keeps exactly the parameters and state-dict keys of the conv it replaces. Plain
+    attributes: ``copy.deepcopy`` of the encoder maps it to the same copied adaptor (one memo)."""
 
-    A callable object rather than a closure, so ``copy.deepcopy`` of the encoder copies the adaptor
-    it refers to together with the ``adaptors`` list (one memo)."""
+    def __init__(self, module: nn.Module):
+        self.module = module
 
-    def __init__(self, adaptor: nn.Conv2d, crop: int):
-        self.adaptor, self.crop = adaptor, crop
 
-    def __call__(self, module: nn.Module, inputs: tuple[Tensor, ...], output: Tensor) -> Tensor:
-        x = inputs[0]
-        if self.crop:
-            x = x[..., self.crop:-self.crop, self.crop:-self.crop]
-        return output + self.adaptor(x)
+class AdaptedConv2d(nn.Conv2d):
+    """A 3x3 ``nn.Conv2d`` (same parameters, same keys) computing theta * x + beta * x (Eq. 1), with
+    beta a bias-free 1x1 conv at the conv's stride reading the input on the conv's output grid.
+
+    With a graph to build for beta, the two convs run side by side (beta's weight gradient is a 1x1
+    one). Without one (target, teacher and acting passes) beta is folded into the centre tap: one
+    conv with theta + pad(beta), the same sum by linearity, no second pass over x. An unpadded conv's
+    centre tap reads the input offset by one pixel, which is the crop the side-by-side form applies.
+    """
+
+    def attach(self, adaptor: nn.Conv2d) -> AdaptedConv2d:
+        assert self.kernel_size == (3, 3) and self.dilation == (1, 1) and self.groups == 1, self
+        assert self.padding in ((0, 0), (1, 1)), f"adaptors take 3x3 convs with padding 0 or 1, got {self.padding}"
+        self.held = _Held(adaptor)
+        self.crop = 1 - int(self.padding[0])
+        return self
+
+    def forward(self, x: Tensor) -> Tensor:
+        beta = self.held.module.weight
+        if torch.is_grad_enabled() and beta.requires_grad:
+            out = self._conv_forward(x, self.weight, self.bias)
+            window = x[..., self.crop:-self.crop, self.crop:-self.crop] if self.crop else x
+            return out + functional.conv2d(window, beta, None, self.stride)
+        return self._conv_forward(x, self.weight + functional.pad(beta, (1, 1, 1, 1)), self.bias)
 
 
 def adaptable_convs(module: nn.Module) -> list[tuple[str, nn.Conv2d]]:
@@ -78,21 +97,23 @@ class MomentumAdaptorEncoder(nn.Module):
         self.momentum = copy.deepcopy(online).requires_grad_(False).eval()
         for module in self.momentum.modules():
             if hasattr(module, "fuse_relu"):
-                module.fuse_relu = False  # the fused kernel would bypass the adaptor hooks
+                module.fuse_relu = False  # the fused kernel would skip the adaptors
         convs = adaptable_convs(self.momentum)
         if not convs:
             raise ValueError(f"{type(online).__name__} has no 3x3 conv to attach an adaptor to (AIC Eq. 1)")
         self.adaptor_names = [name for name, _ in convs]
         self.adaptors = nn.ModuleList()
-        for _, conv in convs:
-            assert conv.dilation == (1, 1) and conv.groups == 1, (conv.dilation, conv.groups)
-            crop = 1 - int(conv.padding[0])
-            assert crop >= 0 and conv.padding[0] == conv.padding[1], conv.padding
-            adaptor = nn.Conv2d(conv.in_channels, conv.out_channels, 1, stride=conv.stride, bias=False)
+        for name, conv in convs:
+            adaptor = nn.Conv2d(conv.in_channels, conv.out_channels, 1, stride=conv.stride, bias=False,
+                                device=conv.weight.device)
             nn.init.zeros_(adaptor.weight)  # f^m starts as the momentum copy itself
-            adaptor.to(device=conv.weight.device)
             self.adaptors.append(adaptor)
-            conv.register_forward_hook(_AddAdaptor(adaptor, crop))
+            adapted = AdaptedConv2d(conv.in_channels, conv.out_channels, 3, conv.stride, conv.padding,
+                                    bias=conv.bias is not None, device=conv.weight.device).attach(adaptor)
+            adapted.load_state_dict(conv.state_dict())
+            parent, _, child = name.rpartition(".")
+            setattr(self.momentum.get_submodule(parent) if parent else self.momentum, child, adapted)
+        self.momentum.requires_grad_(False).eval()
         self.repr_dim = int(online.repr_dim)
 
     def train(self, mode: bool = True) -> MomentumAdaptorEncoder:
