@@ -137,10 +137,12 @@ class DQN:
         set_trainable_(self.encoder, trainable)
         self.frozen = encoder_frozen(self.encoder)
 
-    def _q_values(self, encoder: nn.Module, q: nn.Module, obs: Tensor) -> tuple[Tensor, Tensor]:
-        """(z, Q(z, .)) in one encoder pass; Q in fp32."""
+    def _q_values(self, encoder: nn.Module, q: nn.Module, obs: Tensor, frozen: bool = False) -> tuple[Tensor, Tensor]:
+        """(z, Q(z, .)) in one encoder pass; Q in fp32. ``frozen``: the encoder pass takes no gradient
+        (the Q head still does)."""
         with autocast(self.device, self.precision):
-            z = encoder(self.inputs(obs))
+            with torch.no_grad() if frozen else torch.enable_grad():
+                z = encoder(self.inputs(obs))
             return z, q(z).float()
 
     @torch.no_grad()
@@ -160,8 +162,7 @@ class DQN:
         target_q = self._target_q(batch)
         obs, weights = q_views(batch.obs, self.aug, self.cfg.m_q, self.svea_aug,
                                (self.cfg.svea_alpha, self.cfg.svea_beta))
-        with torch.no_grad() if self.frozen else torch.enable_grad():
-            z, q_all = self._q_values(self.encoder, self.q, obs)
+        z, q_all = self._q_values(self.encoder, self.q, obs, frozen=self.frozen)
         action = batch.action.long().view(-1, 1).repeat(len(weights), 1)
         q = q_all.gather(1, action)
         per_row = F.huber_loss(q, target_q.repeat(len(weights), 1), delta=self.cfg.huber_delta, reduction="none")
