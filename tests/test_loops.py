@@ -311,3 +311,24 @@ def test_pruning_removes_the_sibling_replay_file_and_keep_zero_keeps_all(tmp_pat
     assert two == ["step_0000000002.pt", "step_0000000002.replay.npz", "step_0000000003.pt",
                    "step_0000000003.replay.npz"]
     assert len(list((tmp_path / "all" / "checkpoints").iterdir())) == 6
+
+
+def test_a_damaged_latest_checkpoint_is_named_and_the_newest_good_one_resumes(tmp_path, capsys):
+    cfg = config.load("debug", [f"runs_dir={tmp_path / 'a'}", "seed=5", *FAST])
+    straight = rundir.create_run_dir(cfg)
+    off_policy.run(cfg, straight)
+    half = config.load("debug", [f"runs_dir={tmp_path / 'b'}", "seed=5", "frames=1000", *FAST])
+    run_b = rundir.create_run_dir(half)
+    off_policy.run(half, run_b)
+    damaged = checkpoint.latest(run_b)  # frame 1000; the one at 500 is kept (keep_checkpoints=2)
+    damaged.write_bytes(damaged.read_bytes()[:100])  # truncated mid-write by a full disk, say
+    assert main(["eval", str(run_b), "episodes=1"]) == 0
+    assert f"cannot load checkpoint {damaged}" in capsys.readouterr().err
+    off_policy.run(config.from_dict({**half.to_dict(), "frames": cfg.frames}), run_b, resume=True)
+    err = capsys.readouterr().err
+    assert f"cannot load checkpoint {damaged}" in err and "step_0000000500.pt" in err
+    assert eval_frames(run_b) == eval_frames(straight)
+    for path in checkpoint.list_checkpoints(run_b):
+        path.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="no checkpoint in .* loads"):
+        off_policy.run(config.from_dict({**half.to_dict(), "frames": 2000}), run_b, resume=True)

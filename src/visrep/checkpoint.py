@@ -74,5 +74,30 @@ def load(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]
         ) from None
 
 
+def load_newest_good(run_dir: Path, map_location: str | torch.device = "cpu",
+                     warn=None) -> tuple[Path, dict[str, Any]] | None:
+    """The newest checkpoint of ``run_dir`` that loads, and its state; None when there is none at all.
+
+    A damaged one (truncated, garbage, unloadable) is skipped with one line through ``warn`` naming the
+    file and the one used instead — ``keep_checkpoints`` keeps older ones for this. Raises
+    ``CheckpointError`` when checkpoints exist but none loads.
+    """
+    found = list_checkpoints(run_dir)
+    if not found:
+        return None
+    errors = []
+    for path in reversed(found):
+        try:
+            state = load(path, map_location=map_location)
+        except CheckpointError as err:
+            errors.append(str(err))
+            continue
+        if errors and warn is not None:
+            warn(f"{errors[0]}; using the newest checkpoint that loads instead: {path}")
+        return path, state
+    raise CheckpointError(f"no checkpoint in {checkpoint_dir(run_dir)} loads ({len(found)} tried; newest: "
+                          f"{errors[0]})")
+
+
 def replay_path(checkpoint_path: Path) -> Path:
     return Path(checkpoint_path).with_suffix(".replay.npz")

@@ -14,18 +14,28 @@ class Logger:
         self.run_dir = Path(run_dir)
         self._columns: dict[str, list[str]] = {}
         self._writer = None
-        if tensorboard:
-            try:
-                from torch.utils.tensorboard import SummaryWriter
-
-                self._writer = SummaryWriter(str(self.run_dir / "tb"))
-            except ImportError:
-                self._writer = None
+        self._tensorboard = tensorboard
+        self._open_writer()
         for path in self.run_dir.glob("*.csv"):  # resume: keep the columns already on disk
             with path.open() as f:
                 header = next(csv.reader(f), None)
             if header:
                 self._columns[path.stem] = header
+
+    def _open_writer(self, purge_step: int | None = None) -> None:
+        if not self._tensorboard:
+            return
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            return
+        self._writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=purge_step)
+
+    def purge_tensorboard_after(self, frame: int) -> None:
+        """On resume, hide TensorBoard events logged after ``frame`` (they will be logged again)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._open_writer(purge_step=int(frame) + 1)
 
     def log(self, kind: str, frame: int, metrics: dict[str, float]) -> None:
         row = {"frame": int(frame), **{k: _plain(v) for k, v in metrics.items()}}

@@ -29,10 +29,14 @@ def main(args: argparse.Namespace) -> int:
     env = build_env(cfg, seed + 20_000, evaluation=True)  # as the loops' evaluation: no training-only shaping
     device = resolve_device(cfg.device)
     agent = build_agent(cfg, env.observation_space, env.action_space, device)
-    path = args.checkpoint or checkpoint.latest(args.run_dir)
-    if path is None:
-        raise checkpoint.CheckpointError(f"{args.run_dir} has no checkpoint to evaluate")
-    state = checkpoint.load(path, map_location=device)
+    if args.checkpoint:
+        path, state = args.checkpoint, checkpoint.load(args.checkpoint, map_location=device)
+    else:
+        found = checkpoint.load_newest_good(args.run_dir, device,
+                                            warn=lambda message: print(f"visrep eval: {message}", file=sys.stderr))
+        if found is None:
+            raise checkpoint.CheckpointError(f"{args.run_dir} has no checkpoint to evaluate")
+        path, state = found
     agent.load_state_dict(state["agent"])
     video = args.run_dir / "eval_video.mp4" if args.video else None
     result = evaluate(agent, env, episodes, seed + 20_000, step=state.get("counters", {}).get("step", 0),

@@ -66,11 +66,11 @@ class Session:
         return None
 
     def restore(self, agent: Any, map_location: torch.device | str = "cpu") -> dict:
-        path = checkpoint.latest(self.run_dir)
-        if path is None:
+        found = checkpoint.load_newest_good(self.run_dir, map_location, warn=_warn)
+        if found is None:
             raise CheckpointError(f"nothing to resume in {self.run_dir}: it has no checkpoint yet "
                                   "(start it again without --resume)")
-        state = checkpoint.load(path, map_location=map_location)
+        path, state = found
         agent.load_state_dict(state["agent"])
         self.counters.update(state["counters"])
         set_rng_state(state["rng"])
@@ -78,6 +78,7 @@ class Session:
             self.logger.truncate_rows(state["log_rows"])
         else:  # checkpoints from before log_rows: keep what was logged up to the checkpoint's frame
             self.logger.truncate_after(self.counters["frame"])
+        self.logger.purge_tensorboard_after(self.counters["frame"])
         state["path"] = str(path)
         return state
 
@@ -161,6 +162,12 @@ class Session:
             self.bar.close()
             self.bar = None
         self.logger.close()
+
+
+def _warn(message: str) -> None:
+    import sys
+
+    print(f"visrep: {message}", file=sys.stderr)
 
 
 def save_best(run_dir: Path, agent: Any, frame: int, return_mean: float) -> None:
