@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "collect": ("visrep.commands.collect", "collect a frame dataset from a policy or a training run"),
     "pretrain": ("visrep.commands.pretrain", "pretrain an encoder with an objective on a frame dataset"),
     "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
+    "sweep": ("visrep.commands.sweep", "resumable grid of presets × overrides × seeds: visrep sweep debug --seeds 1-3"),
     "expert": ("visrep.commands.expert", "train a state expert, record its demos: visrep expert PRESET | --from RUN"),
 }
 

@@ -1,0 +1,241 @@
+"""Sweeps: a grid of trials (presets × override values × seeds), its manifest, and the resume rules.
+
+Layout: ``SWEEP_DIR/sweep.json`` (the manifest, written atomically by the one scheduler process) and one
+run dir per trial, ``SWEEP_DIR/<name>/seed<seed>/`` (config.yaml, manifest.json, eval.csv, checkpoints/);
+each trial's output goes to ``SWEEP_DIR/logs/<name>-seed<seed>.log``. Status of a trial: ``pending`` ->
+``running`` -> ``finished`` | ``failed`` (its last error line kept) | ``interrupted`` (a stopped or killed
+worker). Re-running the same sweep skips finished trials, continues interrupted ones from their latest
+checkpoint (``visrep train --resume`` semantics) or restarts those that had none yet, and leaves failed ones
+alone unless asked.
+
+``python -m visrep.sweep SWEEP_DIR TRIAL_ID ACTION THREADS`` runs one trial; the scheduler
+(``visrep.commands.sweep``) starts these as worker processes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+from visrep.errors import ConfigError
+
+MANIFEST = "sweep.json"
+STATUSES = ("pending", "running", "finished", "failed", "interrupted")
+EXIT_INTERRUPTED = 3  # a worker that stopped on SIGINT / SIGTERM before its budget
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-5"`` -> [1, 2, 3, 4, 5]; ``"1,3,7"`` -> [1, 3, 7]; ranges and lists mix: ``"1-3,9"``."""
+    seeds: list[int] = []
+    try:
+        for part in str(text).split(","):
+            lo, _, hi = part.strip().partition("-")
+            seeds.extend(range(int(lo), int(hi) + 1) if hi else [int(lo)])
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r} is not a seed list; write e.g. --seeds 1-5 or --seeds 1,3,7") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {text!r} is empty or repeats a seed; write e.g. --seeds 1-5")
+    return seeds
+
+
+def split_values(value: str) -> list[str]:
+    """Comma-separated sweep values, keeping commas inside brackets: ``"[1,2],[3,4]"`` -> two values."""
+    values, depth, current = [], 0, ""
+    for char in value:
+        depth += (char in "[{(") - (char in "]})")
+        if char == "," and depth == 0:
+            values.append(current)
+            current = ""
+        else:
+            current += char
+    values.append(current)
+    return values
+
+
+def parse_axes(overrides: list[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """Split ``key=v`` items into fixed overrides and swept axes (``key=v1,v2`` -> key: [v1, v2])."""
+    fixed: list[str] = []
+    axes: dict[str, list[str]] = {}
+    for item in overrides:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ConfigError(f"override {item!r} is not key=value; write e.g. agent.augment=shift,crop")
+        if key in ("seed", "runs_dir"):
+            raise ConfigError(f"{key}= is set by the sweep; use --seeds / --out instead")
+        values = split_values(value)
+        if len(values) > 1:
+            if key in axes:
+                raise ConfigError(f"{key} is swept twice; give its values once: {key}=v1,v2")
+            axes[key] = values
+        else:
+            fixed.append(item)
+    return fixed, axes
+
+
+def trial_name(preset: str, combo: dict[str, str]) -> str:
+    stem = Path(preset).stem if preset.endswith((".yaml", ".yml")) else preset.replace("/", "-")
+    return "-".join([stem, *(f"{key}={value}".replace("/", "_") for key, value in combo.items())])
+
+
+def expand_grid(presets: list[str], seeds: list[int], overrides: list[str]) -> list[dict[str, Any]]:
+    """Every trial of presets × the product of swept values × seeds, in that order (seeds innermost).
+
+    Each trial: ``id`` (``name/seed<seed>``, also its run dir under the sweep dir), ``preset``,
+    ``overrides`` (the ``key=value`` list the run is built from), ``seed``, ``status`` ``pending``.
+    """
+    if not presets:
+        raise ConfigError("a sweep needs at least one preset; e.g. visrep sweep debug --seeds 1-3")
+    fixed, axes = parse_axes(overrides)
+    trials = []
+    for preset in presets:
+        for values in itertools.product(*axes.values()):
+            combo = dict(zip(axes, values))
+            name = trial_name(preset, combo)
+            for seed in seeds:
+                trials.append({"id": f"{name}/seed{seed}", "preset": preset, "name": name, "seed": seed,
+                               "overrides": [*fixed, *(f"{k}={v}" for k, v in combo.items()), f"seed={seed}"],
+                               "status": "pending", "error": "", "attempts": 0, "frame": 0})
+    if len({t["id"] for t in trials}) != len(trials):
+        raise ConfigError("two trials of this grid share a run dir (a preset given twice?); list each once")
+    return trials
+
+
+# ---------------------------------------------------------------------------- manifest
+def read_manifest(sweep_dir: Path) -> dict[str, Any] | None:
+    path = Path(sweep_dir) / MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{path} is not valid JSON ({err}); restore it or start a new --out dir") from None
+
+
+def write_manifest(sweep_dir: Path, manifest: dict[str, Any]) -> None:
+    """Atomic: a reader (or a killed scheduler) sees the old or the new manifest, never half of one."""
+    from visrep.rundir import write_json
+
+    Path(sweep_dir).mkdir(parents=True, exist_ok=True)
+    write_json(Path(sweep_dir) / MANIFEST, manifest)
+
+
+def merge_manifest(old: dict[str, Any] | None, trials: list[dict[str, Any]], command: list[str]) -> dict[str, Any]:
+    """The sweep's manifest after re-running it: known trials keep their state, new trials are added.
+
+    A known trial id with other overrides (same dir, other config) is refused: its run dir would mix two
+    experiments.
+    """
+    known = {t["id"]: t for t in (old or {}).get("trials", [])}
+    merged = []
+    for trial in trials:
+        previous = known.pop(trial["id"], None)
+        if previous is None:
+            merged.append(trial)
+            continue
+        if previous["overrides"] != trial["overrides"] or previous["preset"] != trial["preset"]:
+            raise ConfigError(f"trial {trial['id']} already ran with {previous['overrides']}, now asked with "
+                              f"{trial['overrides']}; use a new --out dir for another config")
+        merged.append(previous)
+    merged.extend(known.values())  # trials of an earlier, larger grid stay listed
+    return {"version": 1, "command": command, "trials": merged}
+
+
+# ---------------------------------------------------------------------------- resume rules
+def has_checkpoint(run_dir: Path) -> bool:
+    from visrep.checkpoint import list_checkpoints
+
+    return bool(list_checkpoints(run_dir))
+
+
+def plan(trials: list[dict[str, Any]], sweep_dir: Path, retry_failed: bool = False) -> list[tuple[dict, str]]:
+    """What to do with each trial: ``skip`` (finished, or failed and not retried), ``resume`` (its run dir
+    has a checkpoint) or ``restart`` (none yet: start afresh in a clean run dir)."""
+    actions = []
+    for trial in trials:
+        if trial["status"] == "finished" or (trial["status"] == "failed" and not retry_failed):
+            actions.append((trial, "skip"))
+        else:
+            actions.append((trial, "resume" if has_checkpoint(Path(sweep_dir) / trial["id"]) else "restart"))
+    return actions
+
+
+def thread_share(workers: int, cores: int) -> int:
+    """Torch threads per worker: the cores split between the workers, at least one."""
+    return max(1, cores // max(1, workers))
+
+
+def trial_threads(trial: dict[str, Any], share: int, preset_threads: int) -> int:
+    """A trial's ``torch_threads=``: the user's override wins; else the share, or the preset's smaller value."""
+    for item in trial["overrides"]:
+        if item.startswith("torch_threads="):
+            return int(item.partition("=")[2])
+    return min(share, preset_threads) if preset_threads > 0 else share
+
+
+def log_path(sweep_dir: Path, trial: dict[str, Any]) -> Path:
+    return Path(sweep_dir) / "logs" / (trial["id"].replace("/", "-") + ".log")
+
+
+def last_error_line(log: Path) -> str:
+    """The last non-empty line of a trial's log (a traceback ends with ``Type: message``)."""
+    if not Path(log).is_file():
+        return ""
+    lines = [line.strip() for line in Path(log).read_text(errors="replace").splitlines() if line.strip()]
+    return lines[-1][:300] if lines else ""
+
+
+def current_frame(run_dir: Path) -> int:
+    """The newest logged frame of a run (``train.csv``'s last row), for the live table."""
+    path = Path(run_dir) / "train.csv"
+    if not path.is_file():
+        return 0
+    with open(path, "rb") as f:
+        f.seek(max(0, path.stat().st_size - 512))
+        lines = f.read().decode(errors="replace").strip().splitlines()
+    try:
+        return int(float(lines[-1].split(",")[0]))
+    except (ValueError, IndexError):  # only the header so far
+        return 0
+
+
+# ---------------------------------------------------------------------------- one trial
+def execute(sweep_dir: Path, trial: dict[str, Any], action: str, threads: int) -> str:
+    """Run one trial in this process; returns ``finished`` or ``interrupted`` (errors propagate)."""
+    from visrep import config, rundir
+    from visrep.commands.train import run
+
+    run_dir = Path(sweep_dir) / trial["id"]
+    extra = [f"torch_threads={threads}", "progress=false"]
+    if action == "resume":
+        cfg = rundir.load_run_config(run_dir, extra)
+    else:
+        cfg = config.load(trial["preset"], [f"run_name={trial['name']}", *trial["overrides"], *extra])
+        if run_dir.exists():  # an attempt that died before its first checkpoint: nothing to keep
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        config.save(cfg, run_dir / "config.yaml")
+        rundir.write_json(run_dir / "manifest.json", rundir.manifest(["visrep", "sweep", *trial["overrides"]]))
+    result = run(cfg, run_dir, resume=action == "resume")
+    return "interrupted" if result.get("stopped") else "finished"
+
+
+def main(argv: list[str]) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    sweep_dir, trial_id, action, threads = Path(argv[0]), argv[1], argv[2], int(argv[3])
+    manifest = read_manifest(sweep_dir) or {}
+    trial = next((t for t in manifest.get("trials", []) if t["id"] == trial_id), None)
+    if trial is None:
+        print(f"ConfigError: no trial {trial_id} in {sweep_dir / MANIFEST}", file=sys.stderr)
+        return 2
+    status = execute(sweep_dir, trial, action, threads)
+    return 0 if status == "finished" else EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
