@@ -18,6 +18,7 @@ study defines and reports); the scenario's own reward (+1 per tic alive, -100 at
 from __future__ import annotations
 
 import os
+import tempfile
 from dataclasses import dataclass
 
 import gymnasium
@@ -108,6 +109,8 @@ class VizDoomEnv(gymnasium.Env):
         game = vizdoom.DoomGame()
         game.load_config(os.path.join(vizdoom.scenarios_path, f"{cfg.scenario}.cfg"))
         game.set_window_visible(False)
+        # the engine's settings file, written at init: not into the caller's working directory
+        game.set_doom_config_path(os.path.join(tempfile.gettempdir(), "visrep_vizdoom.ini"))
         game.set_mode(vizdoom.Mode.PLAYER)
         game.set_screen_resolution(getattr(vizdoom.ScreenResolution, cfg.screen))
         game.set_screen_format(vizdoom.ScreenFormat.RGB24)
