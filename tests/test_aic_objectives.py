@@ -208,3 +208,14 @@ def test_oscillation_hook_reads_the_last_conv_weight_gradient():
         last_conv_weight(make_identity(None, (4,)))
     with pytest.raises(ConfigError, match="window"):
         OscillationMeter(0)
+
+
+def test_sac_reports_the_oscillation_indicator_when_asked():
+    from joint_helpers import tiny_agent, tiny_batch
+
+    agent = tiny_agent(oscillation_window=2)
+    first = agent.update(tiny_batch(seed=0), step=1)
+    second = agent.update(tiny_batch(seed=1), step=2)
+    assert "diagnostics/oscillation" not in first  # the first block of T = 2 updates is not complete yet
+    assert second["diagnostics/oscillation"] >= 1.0 - 1e-6  # sum of norms >= norm of the sum
+    assert "diagnostics/oscillation" not in tiny_agent().update(tiny_batch(), step=1)  # off by default

@@ -56,6 +56,7 @@ class SACConfig:
     aux_weight: float = 1.0  # weight of the objective's loss added to the critic loss
     grad_clip: float = 0.0  # 0: off
     micro_batch: int = 0  # > 0: critic forward/backward in chunks of this many rows (accel.row_chunks; same math)
+    oscillation_window: int = 0  # > 0: log the AIC study's oscillation indicator of the last conv over T updates
 
     def __post_init__(self):
         if self.actor_head not in ("own", "shared"):
@@ -123,6 +124,7 @@ class SAC:
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
+        self.oscillation = _oscillation_hook(self.encoder, cfg.oscillation_window)
 
     @property
     def alpha(self) -> Tensor:
@@ -222,6 +224,7 @@ class SAC:
             _backward(loss, "critic/loss")
             hs.append(h.detach())
             qs.append(q1.detach())
+        metrics.update(self.oscillation())  # the critic's encoder gradient, before clipping
         self._clip_and_step(optimizers)
         if self.objective is not None:
             self.objective.after_update(self.encoder)
@@ -306,6 +309,15 @@ class SAC:
 def make_sac(cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,
              objective: nn.Module | None = None, precision: str = "fp32", channels_last: bool = False) -> SAC:
     return SAC(cfg, encoder, obs_shape, action_space, device, objective, precision, channels_last)
+
+
+def _oscillation_hook(encoder: nn.Module, window: int):
+    """``diagnostics/oscillation`` of the encoder's last conv (docs/methods/aic_objectives.md), or a no-op."""
+    if window <= 0 or not any(isinstance(m, nn.Conv2d) for m in encoder.modules()):
+        return dict
+    from visrep.analysis.oscillation import oscillation_hook
+
+    return oscillation_hook(encoder, window)
 
 
 def _zero_grad(optimizers: list) -> None:
