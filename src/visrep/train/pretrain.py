@@ -109,6 +109,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg.encoder`` with ``cfg.objective`` on ``cfg.pretrain.dataset``; returns a
     summary (``stopped: True`` when a signal ended it early: resume with ``--resume``)."""
     import numpy as np
+    import torch
     from tqdm import tqdm
 
     from visrep import checkpoint, registry
@@ -127,6 +128,8 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     )
 
     p = cfg.pretrain
+    if cfg.torch_threads > 0:  # as every training loop does (train/session.py)
+        torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
     dataset = load_dataset(p.dataset)
