@@ -11,7 +11,7 @@ PY=${PYTHON:-python3}
 if ! .venv/bin/python -c "import torch" 2>/dev/null; then
   .venv/bin/python -m pip install -q "${VISREP_TORCH:-torch==2.13.0}"
 fi
-.venv/bin/python -m pip install -q -e ".[dmc,box2d,dev,imitation,driving,vizdoom]"
+.venv/bin/python -m pip install -q -e ".[dmc,box2d,dev,imitation,driving,vizdoom,analysis,stats,ray]"
 # dm_control renders headless through EGL; Debian ships it as libegl1 (+ Mesa drivers).
 if ! ldconfig -p 2>/dev/null | grep -q "libEGL.so.1"; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then

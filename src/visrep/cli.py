@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pretrain": ("visrep.commands.pretrain", "pretrain an encoder with an objective on a frame dataset"),
     "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
     "sweep": ("visrep.commands.sweep", "resumable grid of presets × overrides × seeds: visrep sweep debug --seeds 1-3"),
+    "analyze": ("visrep.commands.analyze", "imitation figures (study Figs. 9-11): visrep analyze RUN_DIR [--out DIR]"),
     "expert": ("visrep.commands.expert", "train a state expert, record its demos: visrep expert PRESET | --from RUN"),
 }
 

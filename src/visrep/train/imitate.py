@@ -47,6 +47,7 @@ class ImitateConfig:
     episodes: int = 0  # use the first N episodes only (0: all)
     cache_dir: str = ""  # embedding cache; "": $XDG_CACHE_HOME/visrep/embeddings
     embed_batch: int = 256  # observations per encoder pass when embedding the dataset
+    probe: bool = True  # linear probe of the starting encoder's features -> states, probe.json (imitation/probe.py)
 
     def __post_init__(self) -> None:
         if self.episodes < 0 or self.embed_batch < 1:
@@ -160,6 +161,13 @@ class ImitationTrainer:
         if state is not None:
             set_generator_state(self.rng, state["batch_rng"])
         features = None
+        if cfg.imitate.probe and state is None:  # the encoder the policy starts from (imitation/probe.py)
+            from visrep.imitation.probe import probe_report
+
+            cached = not self.agent.trains or self.agent.on_features  # frozen features: the loop's cache
+            write_json(self.run_dir / "probe.json", probe_report(
+                self.agent.encoder, self.demos, self.frame_stack, device=self.device,
+                batch_size=cfg.imitate.embed_batch, cache_dir=cfg.imitate.cache_dir if cached else None))
         if not self.agent.trains:  # nearest neighbour: index once, evaluate once
             self.agent.index(self.embeddings(), self.demos.actions)
         elif self.agent.on_features:  # BC on a frozen encoder without augmentation: encode once
