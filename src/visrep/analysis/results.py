@@ -1,0 +1,136 @@
+"""One result schema: a row per evaluation — method, task, seed, frame, hour, return, plus extras.
+
+visrep's runs are read from ``eval.csv`` + ``config.yaml``; a user's CSV with the same columns (another
+library's published curves, say) is read by ``read_external`` and plotted beside them. docs/methods/report.md
+documents the columns.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from visrep.errors import ConfigError
+
+COLUMNS = ("method", "task", "seed", "frame", "hour", "return")
+REQUIRED = ("method", "task", "seed", "frame", "return")
+_EVAL_CORE = ("frame", "step", "return_mean")  # eval.csv columns the schema renames or drops
+
+
+def method_name(cfg: dict[str, Any]) -> str:
+    """``agent[-augment][+objective]/encoder`` from a run's config, e.g. ``sac-shift/conv``, ``ppo+vae/conv``."""
+    agent = cfg.get("agent") or {}
+    name = str(agent.get("name", cfg.get("paradigm", "run")))
+    augment = agent.get("augment")
+    if augment and augment != "none":
+        name += f"-{augment}"
+    objective = (cfg.get("objective") or {}).get("name")
+    if objective and objective != "none":
+        name += f"+{objective}"
+    encoder = (cfg.get("encoder") or {}).get("name")
+    return f"{name}/{encoder}" if encoder else name
+
+
+def task_name(cfg: dict[str, Any]) -> str:
+    """The env's task (``cartpole_swingup``) or, for envs with one task, the env's name (``fake``)."""
+    env = cfg.get("env") or {}
+    return str(env.get("task") or env.get("scenario") or env.get("name", "unknown"))
+
+
+def hours_at(run_dir: Path, frames: np.ndarray) -> np.ndarray:
+    """Training wall-clock hours at each frame, summed from ``train.csv``'s logged fps (evaluation time
+    excluded); NaN where train.csv has no fps."""
+    from visrep.log import read_csv
+
+    path = Path(run_dir) / "train.csv"
+    rows = [r for r in read_csv(path) if r.get("fps") not in (None, "")] if path.is_file() else []
+    if not rows:
+        return np.full(len(frames), np.nan)
+    logged = np.array([float(r["frame"]) for r in rows])
+    seconds = np.cumsum(np.diff(logged, prepend=0.0) / np.maximum([float(r["fps"]) for r in rows], 1e-9))
+    return np.interp(frames, np.concatenate([[0.0], logged]), np.concatenate([[0.0], seconds])) / 3600
+
+
+def run_rows(run_dir: Path, metric: str = "return_mean") -> list[dict[str, Any]]:
+    """Every evaluation of one run dir in the schema; ``metric`` becomes ``return``, other eval.csv
+    columns (``return_std``, ``length_mean``, a paradigm's extras) are kept under their names."""
+    import yaml
+
+    from visrep.log import read_csv
+
+    cfg = yaml.safe_load((Path(run_dir) / "config.yaml").read_text()) or {}
+    evals = read_csv(Path(run_dir) / "eval.csv")
+    frames = np.array([float(r["frame"]) for r in evals])
+    hours = hours_at(run_dir, frames)
+    method, task, seed = method_name(cfg), task_name(cfg), int(cfg.get("seed", 0))
+    rows = []
+    for row, hour in zip(evals, hours):
+        extras = {k: _number(v) for k, v in row.items() if k not in _EVAL_CORE and k != metric}
+        rows.append({"method": method, "task": task, "seed": seed, "frame": int(float(row["frame"])),
+                     "hour": float(hour), "return": float(row[metric]), **extras, "source": str(run_dir)})
+    return rows
+
+
+def read_runs(runs: list[Path], metric: str = "return_mean") -> list[dict[str, Any]]:
+    return [row for run in runs for row in run_rows(run, metric)]
+
+
+def read_external(path: Path) -> list[dict[str, Any]]:
+    """A user's CSV in the schema (``hour`` optional; other columns kept as extras)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--external {path}: no such file")
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in REQUIRED if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ConfigError(f"--external {path} lacks column(s) {', '.join(missing)}; its header needs "
+                              f"{', '.join(COLUMNS)} (hour may be empty), see docs/methods/report.md")
+        rows = []
+        for line, row in enumerate(reader, start=2):
+            try:
+                rows.append({**{k: _number(v) for k, v in row.items()}, "method": row["method"], "task": row["task"],
+                             "seed": int(row["seed"]), "frame": int(float(row["frame"])),
+                             "return": float(row["return"]), "hour": float(row.get("hour") or "nan"),
+                             "source": str(path)})
+            except ValueError as err:
+                raise ConfigError(f"--external {path} line {line}: {err}; seed, frame and return must be "
+                                  f"numbers") from None
+    return rows
+
+
+def write_rows(rows: list[dict[str, Any]], path: Path) -> None:
+    """The schema's CSV: the six columns first, then every extra column any row has."""
+    extras = sorted({k for row in rows for k in row} - set(COLUMNS) - {"source"})
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=[*COLUMNS, *extras], extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def curves(rows: list[dict[str, Any]]) -> dict[str, dict]:
+    """``method · task`` -> the dict ``curves.plot`` draws (mean ± std over seeds on their common frames)."""
+    by_key: dict[str, dict[int, list[tuple[int, float]]]] = defaultdict(lambda: defaultdict(list))
+    for row in rows:
+        by_key[f"{row['method']} · {row['task']}"][row["seed"]].append((row["frame"], row["return"]))
+    groups = {}
+    for key, seeds in by_key.items():
+        series = [sorted(points) for points in seeds.values()]
+        length = min(len(s) for s in series)
+        values = np.array([[v for _, v in s[:length]] for s in series])
+        finals = np.array([s[-1][1] for s in series])
+        groups[key] = {"frames": np.array([f for f, _ in series[0][:length]]), "mean": values.mean(0),
+                       "std": values.std(0), "seeds": len(series), "final_mean": float(finals.mean()),
+                       "final_std": float(finals.std()), "final_frames": [int(s[-1][0]) for s in series]}
+    return groups
+
+
+def _number(value: Any) -> Any:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return value
