@@ -1,0 +1,135 @@
+"""Result schema and rliable statistics against values computed by hand; visrep report --stats / --external."""
+
+import csv
+import importlib.util
+
+import numpy as np
+import pytest
+
+from report_helpers import fake_run
+from visrep import cli
+from visrep.analysis import results, stats
+from visrep.errors import ConfigError
+
+needs_rliable = pytest.mark.skipif(importlib.util.find_spec("rliable") is None,
+                                   reason="statistics need rliable: pip install 'visrep[stats]'")
+SCALES = {"t1": {"random": 10.0, "expert": 110.0}, "t2": {"random": 0.0, "expert": 10.0}}
+CARTPOLE = stats.load_scales()["cartpole_swingup"]
+
+
+def cartpole(score: float) -> float:
+    """The cartpole_swingup return whose normalised score is ``score``."""
+    return CARTPOLE["random"] + score * (CARTPOLE["expert"] - CARTPOLE["random"])
+
+
+def test_normalised_by_the_tasks_published_scale_raw_elsewhere():
+    assert stats.normalise(60.0, "t1", SCALES) == pytest.approx(0.5)
+    assert stats.normalise(60.0, "unscaled", SCALES) == 60.0
+    shipped = stats.load_scales()
+    assert len(shipped) == 6 and all(0 <= s["random"] < s["expert"] <= 1000 for s in shipped.values())
+    assert stats.normalise(848.0, "cartpole_swingup", shipped) == pytest.approx(1.0)  # CURL Table 1 state SAC
+
+
+def _row(method, task, seed, frame, value):
+    return {"method": method, "task": task, "seed": seed, "frame": frame, "return": value, "hour": 0.0}
+
+
+def test_score_matrix_takes_each_seeds_last_evaluation_on_the_shared_tasks():
+    rows = [_row("a", "t1", 1, 0, 10.0), _row("a", "t1", 1, 100, 60.0), _row("a", "t2", 1, 100, 5.0),
+            _row("b", "t1", 1, 100, 110.0), _row("b", "t1", 2, 100, 10.0)]
+    scores, tasks = stats.score_matrices(rows, SCALES)
+    assert tasks == ["t1"]  # b has no t2
+    np.testing.assert_allclose(scores["a"], [[0.5]])
+    np.testing.assert_allclose(scores["b"], [[1.0], [0.0]])
+
+
+@needs_rliable
+def test_iqm_mean_median_optimality_gap_by_hand_with_bootstrap_cis():
+    spread = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 2.0])[:, None]  # 8 runs, one task
+    tasks = np.array([[0.0, 0.4, 3.0], [0.2, 0.6, 1.0]])  # 2 runs, 3 tasks: task means 0.1, 0.5, 2.0
+    est = stats.aggregates({"spread": spread, "flat": np.full((8, 1), 0.4), "tasks": tasks}, reps=300, seed=0)
+    # IQM: drop the 2 lowest and 2 highest of 8 -> mean(0.2..0.5); optimality gap: 1 - mean(min(s, 1));
+    # rliable's mean and median are over the per-task means
+    expected = {"IQM": 0.35, "mean": 4.1 / 8, "median": 4.1 / 8, "optimality_gap": 1 - 3.1 / 8}
+    for metric, value in expected.items():
+        point, low, high = est["spread"][metric]
+        assert point == pytest.approx(value), metric
+        assert low <= point <= high and low < high, (metric, low, high)
+    assert est["tasks"]["median"][0] == pytest.approx(0.5)
+    assert est["tasks"]["mean"][0] == pytest.approx(2.6 / 3)
+    assert est["flat"]["IQM"] == pytest.approx((0.4, 0.4, 0.4))  # no spread: the interval is the point
+    assert est["flat"]["optimality_gap"] == pytest.approx((0.6, 0.6, 0.6))
+    assert stats.aggregates({"spread": spread}, reps=300, seed=0)["spread"] == est["spread"]  # seeded
+
+
+@needs_rliable
+def test_probability_of_improvement_by_hand():
+    x = np.array([[1.0, 3.0], [2.0, 3.0]])
+    y = np.array([[0.0, 1.0], [2.0, 1.0]])
+    # task 1: pairs (1>0, 1<2, 2>0, 2=2) -> (1 + 0 + 1 + 0.5) / 4 = 0.625; task 2: always better -> 1
+    (name_x, name_y, p, low, high), = stats.improvement({"x": x, "y": y}, reps=300)
+    assert (name_x, name_y) == ("x", "y")
+    assert p == pytest.approx((0.625 + 1.0) / 2)
+    assert 0 <= low <= p <= high <= 1
+
+
+@needs_rliable
+def test_sample_efficiency_iqm_at_each_frame_and_performance_profile_by_hand():
+    first, last = [10.0, 20.0, 30.0, 40.0], [60.0, 70.0, 80.0, 200.0]  # t1: (r - 10) / 100
+    rows = [_row("m", "t1", s, 0, v) for s, v in enumerate(first)] + \
+           [_row("m", "t1", s, 100, v) for s, v in enumerate(last)]
+    curve = stats.efficiency_curves(rows, SCALES, reps=200)["m"]
+    assert list(curve["frames"]) == [0, 100]
+    np.testing.assert_allclose(curve["iqm"], [0.15, 0.65])  # means of the middle two runs
+    assert np.all(curve["low"] <= curve["iqm"]) and np.all(curve["iqm"] <= curve["high"])
+    scores = {"m": np.array([[0.1], [0.5], [0.9], [1.3]])}
+    profile = stats.performance_profiles(scores, np.array([0.0, 0.6, 1.0, 2.0]), reps=200)["m"]
+    np.testing.assert_allclose(profile["fraction"], [1.0, 0.5, 0.25, 0.0])  # runs scoring above tau
+
+
+def test_run_rows_follow_the_schema_with_hours_from_train_fps(tmp_path):
+    run = fake_run(tmp_path, "sac", 3, [1.0, 2.0, 3.0], fps=100.0)
+    rows = results.run_rows(run)
+    assert [(r["method"], r["task"], r["seed"], r["frame"], r["return"]) for r in rows] == [
+        ("sac-shift/conv", "cartpole_swingup", 3, f, v) for f, v in ((0, 1.0), (100, 2.0), (200, 3.0))]
+    np.testing.assert_allclose([r["hour"] for r in rows], [0, 1 / 3600, 2 / 3600])  # 100 frames at 100 fps
+    assert rows[0]["length_mean"] == 1000.0 and "return_mean" not in rows[0]  # extras kept, metric renamed
+    results.write_rows(rows, tmp_path / "rows.csv")
+    assert (tmp_path / "rows.csv").read_text().splitlines()[0].startswith("method,task,seed,frame,hour,return,")
+
+
+def test_external_csv_is_read_in_the_schema_and_a_missing_column_named(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("method,task,frame,return\nx,t1,0,1\n")
+    with pytest.raises(ConfigError, match="seed"):
+        results.read_external(bad)
+    good = tmp_path / "theirs.csv"
+    good.write_text("method,task,seed,frame,hour,return\ntheirs,t1,1,0,,1.5\ntheirs,t1,1,100,0.5,2.5\n")
+    rows = results.read_external(good)
+    assert [(r["seed"], r["frame"], r["return"]) for r in rows] == [(1, 0, 1.5), (1, 100, 2.5)]
+    assert np.isnan(rows[0]["hour"]) and rows[1]["hour"] == 0.5
+    np.testing.assert_allclose(results.curves(rows)["theirs · t1"]["mean"], [1.5, 2.5])
+
+
+@needs_rliable
+def test_report_stats_writes_tables_and_figures_with_external_rows(tmp_path, capsys):
+    for seed, (a, b) in enumerate(((0.2, 0.6), (0.4, 0.8), (0.6, 1.0)), start=1):
+        fake_run(tmp_path / "runs", "sac", seed, [cartpole(0.0), cartpole(a)])
+        fake_run(tmp_path / "runs", "drqv2", seed, [cartpole(0.0), cartpole(b)], augment="none")
+    external = tmp_path / "theirs.csv"
+    external.write_text("method,task,seed,frame,hour,return\n" + "".join(
+        f"theirs,cartpole_swingup,{s},{f},,{cartpole(v)}\n" for s in (1, 2) for f, v in ((0, 0.0), (100, 0.1))))
+    out = tmp_path / "report"
+    assert cli.main(["report", str(tmp_path / "runs"), "--out", str(out), "--stats", "--reps", "200",
+                     "--external", str(external)]) == 0
+    for name in ("results.csv", "stats_aggregates.csv", "stats_efficiency.csv", "stats_profiles.csv",
+                 "stats_improvement.csv", "stats_aggregates.png", "stats_efficiency.png", "stats_profiles.png"):
+        assert (out / name).is_file(), name
+    with open(out / "stats_aggregates.csv") as f:
+        means = {r["method"]: float(r["estimate"]) for r in csv.DictReader(f) if r["metric"] == "mean"}
+    assert means == pytest.approx({"sac-shift/conv": 0.4, "drqv2/conv": 0.8, "theirs": 0.1})
+    with open(out / "stats_improvement.csv") as f:
+        pairs = {(r["x"], r["y"]): float(r["probability"]) for r in csv.DictReader(f)}
+    assert pairs[("drqv2/conv", "sac-shift/conv")] == pytest.approx(8.5 / 9)  # 0.6 vs 0.6 is the one tie: half a win
+    printed = capsys.readouterr().out
+    assert "normalised score" in printed and "theirs" in printed
