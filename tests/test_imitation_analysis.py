@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from tests.test_imitation import expert_records
 from torch import nn
 
-from tests.test_imitation import expert_records
 from visrep.analysis import imitation as figures
 from visrep.analysis import imitation_table
 from visrep.cli import main
