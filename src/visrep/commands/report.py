@@ -18,6 +18,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--imitation-table", action="store_true",
                         help="imitation runs: the visual-imitation study's Table 1 grid (encoder x actor x task, "
                              "mean ± std over seeds, expert row, the study's numbers beside): imitation_table.md/.csv")
+    parser.add_argument("--stats", action="store_true",
+                        help="rliable statistics over seeds (IQM, mean, median, optimality gap with bootstrap CIs, "
+                             "IQM over frames, performance profiles, P(improvement)): stats_*.csv/.png")
+    parser.add_argument("--html", type=Path, default=None, metavar="DIR",
+                        help="also write one self-contained page DIR/index.html (curves, statistics, study tables)")
+    parser.add_argument("--external", type=Path, action="append", default=[], metavar="FILE.csv",
+                        help="a CSV in visrep's result schema (docs/methods/report.md) to plot beside the runs")
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples for --stats (default 2000)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -29,6 +37,11 @@ def main(args: argparse.Namespace) -> int:
         return 1
     groups = {name: aggregate(members, args.metric) for name, members in group_runs(runs).items()}
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.external:  # analysis/results.py: a user's rows beside visrep's runs
+        from visrep.analysis.results import curves, read_external
+
+        for path in args.external:
+            groups.update({f"{name} ({path.stem})": agg for name, agg in curves(read_external(path)).items()})
     plot(groups, args.out / "curves.png", args.title)
     table = markdown_table(groups)
     (args.out / "final_returns.md").write_text(table)
@@ -44,6 +57,10 @@ def main(args: argparse.Namespace) -> int:
         (args.out / "imitation_table.md").write_text(imitation_table.markdown(rows))
         imitation_table.write_csv(rows, args.out / "imitation_table.csv")
         table += "\n" + imitation_table.markdown(rows)
+    if args.stats or args.html:  # analysis/stats.py, analysis/html.py
+        from visrep.analysis.html import stats_and_html
+
+        table += stats_and_html(runs, args, groups)
     print(table)
     print(f"wrote {args.out / 'curves.png'} and {args.out / 'final_returns.md'}")
     return 0
