@@ -113,3 +113,22 @@ def test_evaluate_reports_no_survival_for_envs_without_it():
             return np.asarray(0)
 
     assert "survival_mean" not in evaluate(Stay(), env, 1, 0, 0)
+
+
+def test_medikit_preset_trains_end_to_end_and_logs_survival(tmp_path, monkeypatch):
+    """`visrep train vizdoom/medikit-dqn-quick` on the real game, shrunk (32x32, a small conv, 400
+    frames): eval.csv carries the survival columns beside the return."""
+    pytest.importorskip("vizdoom")
+    import csv
+
+    from visrep import cli
+
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["train", "vizdoom/medikit-dqn-quick", "env.size=32", "env.episode_tics=200",
+                     "encoder.name=conv", "encoder.depth=2", "encoder.channels=8", "encoder.feature_dim=16",
+                     "agent.hidden_dim=32", "precision=fp32", "channels_last=false", "frames=400",
+                     "seed_frames=200", "eval_every_frames=400", "eval_episodes=1", "checkpoint_every_frames=400",
+                     "run_name=medikit", "progress=false", "tensorboard=false", "torch_threads=1"]) == 0
+    rows = list(csv.DictReader(open(next(tmp_path.rglob("eval.csv")))))
+    assert rows and {"return_mean", "survival_mean", "survival_std", "survival_min", "survival_max"} <= set(rows[-1])
+    assert 1 <= float(rows[-1]["survival_mean"]) <= 50  # at most 200 tics / frame skip 4
