@@ -105,6 +105,18 @@ def test_local_scheduler_records_each_exit_and_never_runs_more_than_its_workers(
     assert all(t["attempts"] == 1 and "pid" not in t for t in on_disk["trials"])
 
 
+def test_a_still_running_worker_of_an_earlier_sweep_is_recognised_by_pid_and_command(tmp_path):
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "visrep.sweep"])
+    try:
+        assert sweep.live_worker({"status": "running", "pid": worker.pid})
+        assert not sweep.live_worker({"status": "interrupted", "pid": worker.pid})
+        assert not sweep.live_worker({"status": "running", "pid": os.getpid()})  # a reused pid: another program
+    finally:
+        worker.kill()
+        worker.wait()
+    assert not sweep.live_worker({"status": "running", "pid": worker.pid})
+
+
 def test_threads_split_between_workers_and_an_explicit_override_wins():
     assert sweep.thread_share(workers=2, cores=16) == 8
     assert sweep.thread_share(workers=4, cores=2) == 1

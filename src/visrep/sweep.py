@@ -163,6 +163,18 @@ def plan(trials: list[dict[str, Any]], sweep_dir: Path, retry_failed: bool = Fal
     return actions
 
 
+def live_worker(trial: dict[str, Any]) -> bool:
+    """Whether a ``running`` trial's worker is still alive (a scheduler killed outright leaves its workers
+    running): its pid exists and runs ``visrep.sweep`` (not a reused pid)."""
+    pid = trial.get("pid")
+    if trial["status"] != "running" or not pid:
+        return False
+    try:
+        return b"visrep.sweep" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
 def thread_share(workers: int, cores: int) -> int:
     """Torch threads per worker: the cores split between the workers, at least one."""
     return max(1, cores // max(1, workers))

@@ -50,6 +50,10 @@ def main(args: argparse.Namespace) -> int:
         cfg = config.load(trial["preset"], trial["overrides"])
         trial["frames"] = cfg.frames
         trial["threads"] = sweep.trial_threads(trial, share, cfg.torch_threads)
+    for trial in manifest["trials"]:  # two workers in one run dir would interleave its checkpoints
+        if sweep.live_worker(trial):
+            raise config.ConfigError(f"trial {trial['id']} is still running in pid {trial['pid']} (a worker of an "
+                                     f"earlier sweep); wait for it or stop it (kill {trial['pid']}), then re-run")
     actions = sweep.plan(manifest["trials"], sweep_dir, args.retry_failed)
     table = LiveTable(manifest["trials"])
     for trial, action in actions:
