@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from visrep import accel
 from visrep.agents.networks import adam, evaluating, mlp
-from visrep.agents.sac import AGENT_AUGMENTS, _repeat, agent_augment, optimizer_params
+from visrep.agents.sac import AGENT_AUGMENTS, _repeat, agent_augment, critic_views, optimizer_params
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite
@@ -86,16 +86,6 @@ def dqn_target(reward: Tensor, discount: Tensor, next_q_target: Tensor, next_q_o
     return td_target(reward, discount, next_q_target.gather(1, best))
 
 
-def q_views(obs: Tensor, aug, m_q: int, svea_aug=None, svea_weights: tuple[float, float] = (0.5, 0.5)
-            ) -> tuple[Tensor, list[float]]:
-    """The observations the Q loss regresses, with their weights: DrQ's M augmented views (mean over
-    M) or, given ``svea_aug``, SVEA's two streams [aug(s), svea_aug(aug(s))] (Eq. 10, m_q == 1)."""
-    views = aug(_repeat(obs, m_q))
-    if svea_aug is None:
-        return views, [1.0 / m_q] * m_q
-    return torch.cat([views.float(), svea_aug(views).float()]), list(svea_weights)
-
-
 class QHead(nn.Module):
     """Q(z, .) for every discrete action: an MLP on the encoder's features, (B, repr) -> (B, A)."""
 
@@ -160,7 +150,7 @@ class DQN:
         """Target under no_grad (K views), Q on M views (or SVEA's two streams) + objective, step, target."""
         batch = batch.to(self.device)
         target_q = self._target_q(batch)
-        obs, weights = q_views(batch.obs, self.aug, self.cfg.m_q, self.svea_aug,
+        obs, weights = critic_views(batch.obs, self.aug, self.cfg.m_q, self.svea_aug,
                                (self.cfg.svea_alpha, self.cfg.svea_beta))
         z, q_all = self._q_values(self.encoder, self.q, obs, frozen=self.frozen)
         action = batch.action.long().view(-1, 1).repeat(len(weights), 1)

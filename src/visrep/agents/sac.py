@@ -95,6 +95,17 @@ def optimizer_params(optimizers: list) -> list[Tensor]:
             if p.requires_grad]
 
 
+def critic_views(obs: Tensor, aug, m_q: int, svea_aug=None, svea_weights: tuple[float, float] = (0.5, 0.5)
+                 ) -> tuple[Tensor, list[float]]:
+    """The observations a critic regresses, with their loss weights: DrQ's ``m_q`` augmented views
+    (mean over M), or, given ``svea_aug``, SVEA's two streams [aug(s), svea_aug(aug(s))] (Eq. 10,
+    m_q == 1). Shared by SAC and DQN."""
+    views = aug(_repeat(obs, m_q))
+    if svea_aug is None:
+        return views, [1.0 / m_q] * m_q
+    return torch.cat([views.float(), svea_aug(views).float()]), list(svea_weights)
+
+
 class SAC:
     """Soft actor-critic with a critic-trained encoder. See ``update`` for the order of operations."""
 
@@ -196,10 +207,8 @@ class SAC:
     def _critic_views(self, obs: Tensor) -> tuple[Tensor, list[float]]:
         """The observations the critic regresses, with their loss weights: DrQ's M augmented views
         (mean over M), or SVEA's two streams [aug(s), svea_aug(aug(s))] (Eq. 10, m_q == 1)."""
-        views = self.aug(_repeat(obs, self.cfg.m_q))
-        if not self.cfg.svea:
-            return views, [1.0 / self.cfg.m_q] * self.cfg.m_q
-        return torch.cat([views.float(), self.svea_aug(views).float()]), [self.cfg.svea_alpha, self.cfg.svea_beta]
+        return critic_views(obs, self.aug, self.cfg.m_q, self.svea_aug if self.cfg.svea else None,
+                            (self.cfg.svea_alpha, self.cfg.svea_beta))
 
     def _update_critic(self, batch: Batch) -> tuple[dict[str, float], Tensor]:
         cfg, size = self.cfg, len(batch)
