@@ -182,3 +182,27 @@ def test_dqn_learns_the_discrete_fake_env_through_the_cli(tmp_path, monkeypatch)
 
     random_return = evaluate(Random(), env, 10, cfg.seed, 0)["return_mean"]
     assert learned > random_return + 2.0, (learned, random_return)
+
+
+def test_drq_target_is_the_mean_over_k_views_and_loss_the_mean_over_m():
+    """K = 2 with a view function that blanks the second copy: the target is the mean of the targets
+    of next_obs and of a blank frame (a sum, or a reshape that mixes rows, fails)."""
+    _, _, agent = build(["agent.k_target=2", "agent.m_q=2"])
+
+    def blank_second_copy(x):
+        x = x.clone()
+        x[len(x) // 2:] = 0
+        return x
+
+    agent.aug = blank_second_copy
+    batch = random_batch()
+    blank = Batch(batch.obs, batch.action, batch.reward, batch.discount, torch.zeros_like(batch.next_obs))
+    with torch.no_grad():
+        def target(b):
+            return b.reward + b.discount * agent.q_target(agent.encoder_target(b.next_obs)).max(1, keepdim=True).values
+        expected = 0.5 * (target(batch) + target(blank))
+        q_real = agent.q(agent.encoder(batch.obs)).gather(1, batch.action.view(-1, 1))
+        q_blank = agent.q(agent.encoder(torch.zeros_like(batch.obs))).gather(1, batch.action.view(-1, 1))
+        loss = 0.5 * (F.huber_loss(q_real, expected) + F.huber_loss(q_blank, expected))
+    torch.testing.assert_close(agent._target_q(batch), expected)
+    assert agent.update(batch, step=0)["critic/loss"] == pytest.approx(loss.item(), rel=1e-5)
