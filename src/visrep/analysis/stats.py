@@ -114,7 +114,8 @@ def performance_profiles(scores: dict[str, np.ndarray], taus: np.ndarray | None 
     library, _ = _rliable()
     if taus is None:
         every = np.concatenate([s.ravel() for s in scores.values()])
-        taus = np.linspace(min(every.min(), 0.0), every.max(), 41)
+        margin = 0.05 * (every.max() - every.min() or 1.0)
+        taus = np.linspace(every.min() - margin, every.max() + margin, 41)
     np.random.seed(seed)
     fraction, ci = library.create_performance_profile(scores, taus, reps=reps)
     return {m: {"taus": taus, "fraction": fraction[m], "low": ci[m][0], "high": ci[m][1]} for m in scores}
