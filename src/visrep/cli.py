@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
     "sweep": ("visrep.commands.sweep", "resumable grid of presets × overrides × seeds: visrep sweep debug --seeds 1-3"),
     "analyze": ("visrep.commands.analyze", "imitation figures (study Figs. 9-11): visrep analyze RUN_DIR [--out DIR]"),
+    "reproduce": ("visrep.commands.reproduce", "sweep + report behind a study table: visrep reproduce ITEM"),
     "expert": ("visrep.commands.expert", "train a state expert, record its demos: visrep expert PRESET | --from RUN"),
 }
 
