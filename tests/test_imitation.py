@@ -357,3 +357,33 @@ def test_the_knn_benchmark_reports_latency_and_throughput_for_each_variant():
         assert result[f"{name}_ms_per_action_1thread"] > 0
     assert result["rows"] == 300 and result["l1_batch_size"] == 8
     json.dumps(result)  # `visrep bench knn --json` prints it
+
+
+def test_abc_in_bf16_channels_last_tracks_fp32_on_the_same_weights_and_batch():
+    """BC honours the run's precision like the RL agents: the same step in bf16 + channels_last gives
+    the fp32 loss within bf16's rounding, and the encoder moves in both."""
+    import copy
+
+    from gymnasium import spaces
+
+    from visrep.encoders.conv import ConvConfig, make_conv
+    from visrep.imitation.bc import BCConfig, BCPolicy
+    from visrep.types import Batch
+
+    torch.manual_seed(0)
+    obs_shape = (6, 32, 32)
+    space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    encoder = make_conv(ConvConfig(depth=2, channels=8, feature_dim=16), obs_shape)
+    cfg = BCConfig(hidden=(32, 32), augment="none")
+    fp32 = BCPolicy(cfg, encoder, obs_shape, space, torch.device("cpu"))
+    bf16 = BCPolicy(cfg, copy.deepcopy(encoder), obs_shape, space, torch.device("cpu"), "bf16", True)
+    bf16.actor.load_state_dict(fp32.actor.state_dict())
+    g = torch.Generator().manual_seed(1)
+    obs = torch.randint(0, 256, (16, *obs_shape), generator=g, dtype=torch.uint8)
+    batch = Batch(obs, torch.rand(16, 2, generator=g) * 2 - 1, torch.zeros(16, 1), torch.ones(16, 1), obs)
+    before = [p.detach().clone() for p in bf16.encoder.parameters()]
+    loss32, loss16 = fp32.update(batch, 0)["bc/loss"], bf16.update(batch, 0)["bc/loss"]
+    assert abs(loss16 - loss32) <= 0.02 * loss32 + 1e-3, (loss16, loss32)
+    assert any(not torch.equal(a, b) for a, b in zip(before, bf16.encoder.parameters()))
+    assert bf16.encoder.trunk.convs[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert np.allclose(bf16.act(obs[0].numpy(), 0, True), fp32.act(obs[0].numpy(), 0, True), atol=0.05)

@@ -21,11 +21,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from visrep import augment
+from visrep import accel, augment
 from visrep.agents.networks import evaluating
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.errors import ConfigError, check_finite
 from visrep.types import Batch
+from visrep.utils import autocast
 
 MAX_TRANSLATE = 0.2  # the study: translation at most 20 % of the image width / height
 MIN_CROP_FRACTION = 76 / 84  # the study: crops no smaller than 76 x 76 of 84 x 84
@@ -83,9 +84,12 @@ class BCPolicy:
 
     trains = True
 
-    def __init__(self, cfg: BCConfig, encoder: nn.Module, obs_shape: tuple, action_space, device: torch.device):
-        self.cfg, self.device = cfg, device
+    def __init__(self, cfg: BCConfig, encoder: nn.Module, obs_shape: tuple, action_space, device: torch.device,
+                 precision: str = "fp32", channels_last: bool = False):
+        self.cfg, self.device, self.precision = cfg, torch.device(device), precision
         self.encoder = encoder.to(device)
+        self.inputs = accel.InputPath(precision, channels_last, tuple(obs_shape))  # memory format, bf16 cast
+        self.inputs.place(self.encoder)
         self.frozen = encoder_frozen(encoder)
         action_dim = int(np.prod(action_space.shape))
         self.actor = bc_mlp(int(encoder.repr_dim), tuple(cfg.hidden), action_dim).to(device)
@@ -103,18 +107,17 @@ class BCPolicy:
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
-        with evaluating(self.encoder, self.actor):
-            action = self.actor(self.encoder(obs_t)).float()
+        with evaluating(self.encoder, self.actor), autocast(self.device, self.precision):
+            action = self.actor(self.encoder(self.inputs(obs_t))).float()
         return torch.maximum(torch.minimum(action, self.high), self.low)[0].cpu().numpy()
 
     def encode(self, obs: Tensor) -> Tensor:
         """z for an update: augmented (ABC) and with grad when the encoder trains, else under no_grad."""
         if self.augment is not None:
             obs = self.augment(obs)
-        if self.frozen:  # BC on frozen features: the loss must never reach the encoder
-            with torch.no_grad():
-                return self.encoder(obs)
-        return self.encoder(obs)
+        obs = self.inputs(obs)
+        with torch.no_grad() if self.frozen else torch.enable_grad(), autocast(self.device, self.precision):
+            return self.encoder(obs).float()  # frozen: BC's loss must never reach the encoder
 
     def update(self, batch: Batch, step: int) -> dict[str, float]:
         """Augment (ABC), encode, MSE to the expert action, one Adam step."""
@@ -123,7 +126,9 @@ class BCPolicy:
 
     def update_features(self, z: Tensor, action: Tensor, step: int) -> dict[str, float]:
         """One step on given features z (B, repr_dim): the frozen path on cached embeddings."""
-        loss = F.mse_loss(self.actor(z.to(self.device)).float(), action.to(self.device).float())
+        with autocast(self.device, self.precision):
+            prediction = self.actor(z.to(self.device)).float()
+        loss = F.mse_loss(prediction, action.to(self.device).float())
         check_finite(loss.item(), "bc/loss", f"step {step}")
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -150,4 +155,4 @@ def make_bc(cfg: BCConfig, encoder: nn.Module, obs_shape: tuple, action_space, d
     """The agent factory (``agent.name=bc``): BC on a frozen encoder, or ABC on a trainable one."""
     if objective is not None:
         raise ConfigError("agent bc trains by the BC loss alone: use objective.name=none")
-    return BCPolicy(cfg, encoder, obs_shape, action_space, device)
+    return BCPolicy(cfg, encoder, obs_shape, action_space, device, precision, channels_last)
