@@ -34,9 +34,10 @@ def stats_and_html(runs: list[Path], args: Any, groups: dict) -> str:
     text, computed = "", None
     try:
         computed = stats.compute(rows, reps=args.reps)
-    except ImportError:
+    except (ImportError, ValueError) as err:  # no rliable, or no task shared by every method
         if args.stats:
             raise
+        text = f"\n(no statistics on the page: {err})\n"
     if computed is not None:
         text = "\n" + stats.markdown(computed)
         (args.out / "stats.md").write_text(stats.markdown(computed))
