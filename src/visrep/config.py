@@ -231,8 +231,11 @@ def build_dataclass(cls: type, raw: dict[str, Any], where: str) -> Any:
         kwargs[key] = coerce(value, hints[key], f"{prefix}{key}")
     try:
         return cls(**kwargs)
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"bad value in '{where or 'top level'}': {err}") from None
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as err:  # "key=value must ..." from a __post_init__: name it section.key
+        named = prefix and str(err).split("=")[0] in valid
+        raise ConfigError(f"{prefix}{err}" if named else f"bad value in '{where or 'top level'}': {err}") from None
 
 
 def coerce(value: Any, hint: Any, key: str) -> Any:

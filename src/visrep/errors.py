@@ -29,6 +29,18 @@ def close_match_hint(word: str, choices: typing.Iterable[str]) -> str:
     return f" (did you mean '{match[0]}'?)" if match else ""
 
 
+def check_sizes(section: typing.Any, where: str, keys: typing.Iterable[str], minimum: int = 1) -> None:
+    """Raise ``ConfigError`` naming ``where.key`` for the first size in ``keys`` below ``minimum``.
+
+    Config dataclasses call it from ``__post_init__`` so a zero or negative size is refused where it is
+    set, not as a reshape error deep inside a loop.
+    """
+    for key in keys:
+        value = getattr(section, key)
+        if value < minimum:
+            raise ConfigError(f"{where}.{key}={value} must be >= {minimum}; pass {where}.{key}=N with N >= {minimum}")
+
+
 def check_finite(value: float, name: str, where: str = "", run_dir: Path | str | None = None) -> None:
     """Raise ``NonFiniteLoss`` when ``value`` is NaN / inf, naming the loss, where, and the fix.
 

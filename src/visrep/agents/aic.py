@@ -22,7 +22,7 @@ from visrep.agents.sac import optimizer_params
 from visrep.agents.targets import soft_td_target, soft_update_
 from visrep.encoders.adaptor import MomentumAdaptorEncoder, momentum_source_weight
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
-from visrep.errors import ConfigError, check_finite
+from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -61,6 +61,8 @@ class AICConfig:
     grad_clip: float = 0.0  # 0: off
 
     def __post_init__(self) -> None:
+        check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth", "critic_target_update_every",
+                                    "actor_update_every"))
         momentum_source_weight(self.momentum_tau, self.momentum_convention)  # validates both
         if self.momentum_update not in MOMENTUM_UPDATES:
             raise ConfigError(f"agent.momentum_update={self.momentum_update!r} is not valid; choose one of: "

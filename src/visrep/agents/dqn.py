@@ -22,7 +22,7 @@ from visrep.agents.networks import adam, evaluating, mlp
 from visrep.agents.sac import AGENT_AUGMENTS, _repeat, agent_augment, critic_views, optimizer_params
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
-from visrep.errors import ConfigError, check_finite
+from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -57,6 +57,7 @@ class DQNConfig:
     grad_clip: float = 10.0  # 0: off
 
     def __post_init__(self):
+        check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth"))
         if self.k_target < 1 or self.m_q < 1 or self.target_update_every < 1:
             raise ConfigError("agent.k_target, agent.m_q and agent.target_update_every must be >= 1")
         if not 0.0 < self.target_tau <= 1.0:

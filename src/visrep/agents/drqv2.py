@@ -19,7 +19,7 @@ from visrep.agents.networks import TwinQ, adam, evaluating, mlp
 from visrep.agents.sac import AGENT_AUGMENTS, agent_augment, optimizer_params
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
-from visrep.errors import check_finite
+from visrep.errors import check_finite, check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -42,6 +42,7 @@ class DrQv2Config:
     augment_pad: int = 4
 
     def __post_init__(self):
+        check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth"))
         if self.augment not in AGENT_AUGMENTS:
             raise ValueError(f"agent.augment={self.augment!r}; choose one of: {', '.join(AGENT_AUGMENTS)}")
 

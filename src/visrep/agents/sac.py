@@ -19,7 +19,7 @@ from visrep import augment as augmentations
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
-from visrep.errors import ConfigError, check_finite
+from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -59,6 +59,9 @@ class SACConfig:
     oscillation_window: int = 0  # > 0: log the AIC study's oscillation indicator of the last conv over T updates
 
     def __post_init__(self):
+        check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth", "critic_target_update_every",
+                                    "actor_update_every"))
+        check_sizes(self, "agent", ("augment_pad", "micro_batch", "oscillation_window"), minimum=0)
         if self.actor_head not in ("own", "shared"):
             raise ValueError(f"agent.actor_head={self.actor_head!r}; choose own or shared")
         if self.k_target < 1 or self.m_q < 1:

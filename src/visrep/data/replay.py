@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from visrep.errors import check_sizes
 from visrep.types import Batch
 
 
@@ -25,6 +26,9 @@ class ReplayConfig:
     capacity: int = 100_000  # transitions
     n_step: int = 1
     gamma: float = 0.99
+
+    def __post_init__(self) -> None:
+        check_sizes(self, "replay", ("capacity", "n_step"))
 
 
 # Rejection rounds before drawing the still-unready leftovers straight from the ready set.
