@@ -168,11 +168,19 @@ def read_weights(path: str | Path) -> dict[str, Tensor]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"weights file not found: {path} (visrep loads local files only)")
-    if path.suffix == ".safetensors":
-        from safetensors.torch import load_file
+    try:
+        if path.suffix == ".safetensors":
+            from safetensors.torch import load_file
 
-        return load_file(str(path))
-    state = torch.load(path, map_location="cpu", weights_only=True)
+            return load_file(str(path))
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except ImportError:
+        raise
+    except Exception as err:  # noqa: BLE001 - any parse / unpickling failure means a bad file
+        kind = "safetensors" if path.suffix == ".safetensors" else "weights_only torch"
+        raise ValueError(f"weights file {path} is not a valid {kind} file ({type(err).__name__}: "
+                         f"{str(err).splitlines()[0] if str(err) else ''}); point encoder.weights at a "
+                         f"state dict saved with safetensors or torch.save") from None
     for wrapper in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(wrapper), dict):
             state = state[wrapper]
