@@ -91,7 +91,14 @@ def load_run_config(run_dir: Path, overrides: Sequence[str] = ()) -> config.Conf
         raise config.ConfigError(f"{run_dir} is not a visrep run dir (no config.yaml)")
     import yaml
 
-    cfg = config.from_dict(yaml.safe_load(path.read_text()))
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:  # e.g. a !!python tag: safe_load refuses it, the user gets one line
+        raise config.ConfigError(f"{path} is not a plain visrep config ({str(err).splitlines()[0]}); "
+                                 f"restore it from the run's manifest or start a new run") from None
+    if not isinstance(data, dict):
+        raise config.ConfigError(f"{path} must be a mapping of keys, got {type(data).__name__}")
+    cfg = config.from_dict(data)
     if overrides:
         cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
         config.save(cfg, path)
