@@ -41,6 +41,19 @@ def check_sizes(section: typing.Any, where: str, keys: typing.Iterable[str], min
             raise ConfigError(f"{where}.{key}={value} must be >= {minimum}; pass {where}.{key}=N with N >= {minimum}")
 
 
+def check_env_step(reward: float, obs: typing.Any, source: str) -> None:
+    """Raise ``FloatingPointError`` (one line naming ``source``) when an env step's reward or float
+    observation is NaN / inf, before it enters a buffer: a later loss would blame the agent instead."""
+    import numpy as np
+
+    obs = np.asarray(obs)
+    bad = ("reward", reward) if not math.isfinite(reward) else \
+        ("observation", "nan/inf") if obs.dtype.kind == "f" and not np.isfinite(obs).all() else None
+    if bad is not None:
+        raise FloatingPointError(f"{source} returned a non-finite {bad[0]} ({bad[1]}): fix the env (or wrap it to "
+                                 f"clip / replace NaN and inf) before training on it")
+
+
 def check_finite(value: float, name: str, where: str = "", run_dir: Path | str | None = None) -> None:
     """Raise ``NonFiniteLoss`` when ``value`` is NaN / inf, naming the loss, where, and the fix.
 

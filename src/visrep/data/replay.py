@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from visrep.errors import check_sizes
+from visrep.errors import check_env_step, check_sizes
 from visrep.types import Batch
 
 
@@ -72,6 +72,7 @@ class ReplayBuffer:
         frame_dtype=np.uint8,
         action_dtype=np.float32,
         seed: int = 0,
+        source: str = "the env",
     ) -> None:
         if frame_stack < 1 or n_step < 1:
             raise ValueError(f"frame_stack and n_step must be >= 1, got {frame_stack} and {n_step}")
@@ -87,6 +88,7 @@ class ReplayBuffer:
         self.n_step = int(n_step)
         self.gamma = float(gamma)
         self.frame_dtype = np.dtype(frame_dtype)
+        self.source = source  # named by the non-finite guard in add()
         self.action_dtype = np.dtype(action_dtype)
         self._frames = np.zeros((capacity, *self.frame_shape), self.frame_dtype)
         self._ep_start = np.zeros(capacity, np.int64)
@@ -133,6 +135,7 @@ class ReplayBuffer:
         if not self._running:
             raise RuntimeError("add() needs a running episode: call add_first(reset_frame) first")
         frame = self._check_frame(next_frame)
+        check_env_step(float(reward), frame, self.source)
         action = np.asarray(action, dtype=self.action_dtype)
         if action.shape != self.action_shape:
             raise ValueError(f"action has shape {action.shape}, expected {self.action_shape}")

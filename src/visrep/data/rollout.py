@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from visrep.errors import check_env_step
+
 
 class RolloutBuffer:
     """Fixed-size rollout storage; ``add`` per agent step, ``tensors`` for the update, ``reset``
@@ -33,10 +35,12 @@ class RolloutBuffer:
         obs_dtype: np.dtype | type,
         action_shape: tuple,
         action_dtype: np.dtype | type,
+        source: str = "the env",
     ):
         if capacity < 1:
             raise ValueError(f"rollout capacity must be >= 1, got {capacity}")
         self.capacity = int(capacity)
+        self.source = source  # named by the non-finite guard in add()
         self.obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
         self.action = np.zeros((capacity, *action_shape), dtype=action_dtype)
         self.log_prob = np.zeros(capacity, dtype=np.float32)
@@ -62,6 +66,7 @@ class RolloutBuffer:
     ) -> None:
         """Store one agent step; ``next_obs`` is kept only at an episode end or in the last slot."""
         assert not self.full, "rollout buffer is full: call reset() after the update"
+        check_env_step(float(reward), next_obs, self.source)
         t = self.size
         assert obs.shape == self.obs.shape[1:], (obs.shape, self.obs.shape[1:])
         self.obs[t] = obs

@@ -76,7 +76,7 @@ def build_replay(cfg: Config, env):
     action_shape, action_dtype = action_spec(env.action_space)
     return ReplayBuffer(cfg.replay.capacity, frame_shape(obs_space.shape, frame_stack), frame_stack, action_shape,
                         n_step=cfg.replay.n_step, gamma=cfg.replay.gamma, frame_dtype=obs_space.dtype,
-                        action_dtype=action_dtype, seed=cfg.seed)
+                        action_dtype=action_dtype, seed=cfg.seed, source=f"env '{cfg.env.name}'")
 
 
 @dataclass

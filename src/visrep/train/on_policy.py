@@ -58,7 +58,7 @@ class OnPolicyTrainer:
         self.repeat = parts.action_repeat
         agent = self.agent
         self.buffer = RolloutBuffer(cfg.agent.rollout_steps, agent.stored_shape, agent.stored_dtype,
-                                    agent.action_shape, agent.action_dtype)
+                                    agent.action_shape, agent.action_dtype, source=f"env '{cfg.env.name}'")
         self.episode = dict.fromkeys(EPISODE_STATS, 0.0)
         self.actions: list[np.ndarray] = []  # env actions since the current episode's reset
         self.boundary: dict | None = None  # the last rollout boundary: what a checkpoint records
