@@ -66,7 +66,8 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from visrep.checkpoint import CheckpointError
     from visrep.config import ConfigError
 
-    errors: list[type[BaseException]] = [ConfigError, CheckpointError, FileNotFoundError, ImportError,
+    # OSError: an unwritable or full output folder (ENOSPC, EACCES) names the file in one line
+    errors: list[type[BaseException]] = [ConfigError, CheckpointError, OSError, ImportError,
                                          FloatingPointError, ValueError]
     try:
         from visrep.data.datasets import DatasetError
