@@ -17,6 +17,7 @@ continues (or extends) a run, identically to an uninterrupted one from an epoch-
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -169,8 +170,12 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
             "rng": {"numpy": generator_state(rng), "global": rng_state()},
             "log_rows": logger.row_counts()})  # resume cuts train.csv back to these rows (the loops' rule)
 
-    if resume:
-        state = checkpoint.load(run_dir)
+    if resume:  # the newest checkpoint that loads, like the loops (Session.restore)
+        found = checkpoint.load_newest_good(run_dir, warn=lambda line: print(f"visrep: {line}", file=sys.stderr))
+        if found is None:
+            raise checkpoint.CheckpointError(f"nothing to resume in {run_dir}: it has no checkpoint yet "
+                                             "(start it again without --resume)")
+        state = found[1]
         encoder.load_state_dict(state["encoder"])
         objective.load_state_dict(state["objective"])
         for opt, opt_state in zip(optimizers, state["optimizers"]):
