@@ -274,3 +274,23 @@ def test_micro_batches_give_the_same_gradient():
     torch.testing.assert_close(h_whole, h_chunked)
     for a, b in zip(whole.encoder.parameters(), chunked.encoder.parameters()):
         torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6)
+
+
+def test_the_joint_step_with_an_objective_is_the_shared_objective_step(monkeypatch):
+    """SAC's critic + objective step and `visrep pretrain`'s step are one function (objectives/step.py)."""
+    from joint_helpers import OBS_SHAPE, tiny_agent, tiny_batch
+    from visrep.agents import sac as sac_module
+    from visrep.objectives.autoencoder import RAEConfig, make_rae
+
+    calls = []
+    real = sac_module.objective_step
+
+    def counting(*args, **kwargs):
+        calls.append(kwargs["extra_loss"].item())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sac_module, "objective_step", counting)
+    agent = tiny_agent(lambda e: make_rae(RAEConfig(), e, OBS_SHAPE, (2,)))
+    metrics = agent.update(tiny_batch(), step=1)
+    assert len(calls) == 1 and calls[0] == pytest.approx(metrics["critic/loss"])
+    assert metrics["critic/total_loss"] > metrics["critic/loss"]  # the objective's loss is added to the critic's

@@ -20,6 +20,7 @@ from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluatin
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
+from visrep.objectives.step import objective_step
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -229,17 +230,21 @@ class SAC:
             q1, q2 = self._q_net(self.critic, z, action[rows])
             loss = (w[rows] * ((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2)).sum() / size
             critic_loss += loss.item()
-            if self.objective is not None:
-                with autocast(self.device, self.precision):  # objectives return fp32 losses
-                    aux_loss, metrics = self.objective.loss(self.encoder, batch, z=z[:size])
-                loss = loss + cfg.aux_weight * aux_loss
-            _backward(loss, "critic/loss")
             hs.append(h.detach())
             qs.append(q1.detach())
-        metrics.update(self.oscillation())  # the critic's encoder gradient, before clipping
-        self._clip_and_step(optimizers)
-        if self.objective is not None:
-            self.objective.after_update(self.encoder)
+            if self.objective is None:
+                _backward(loss, "critic/loss")
+        if self.objective is None:
+            metrics.update(self.oscillation())  # the critic's encoder gradient, before clipping
+            self._clip_and_step(optimizers)
+        else:  # the joint step: critic loss + aux_weight * objective loss, one backward (the pretrain step's shape)
+            check_finite(critic_loss, "critic/loss", "a SAC update")
+            diagnostics: dict[str, float] = {}
+            metrics = objective_step(self.objective, self.encoder, batch, optimizers, z=z[:size], extra_loss=loss,
+                                     weight=cfg.aux_weight, grad_clip=cfg.grad_clip, clip_per_optimizer=True,
+                                     precision=self.precision, name="critic/total_loss", where="a SAC update",
+                                     before_step=lambda: diagnostics.update(self.oscillation()))
+            metrics.update(diagnostics)
         metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
                         "critic/target_q": target_q.mean().item()})
         return metrics, (hs[0] if len(hs) == 1 else torch.cat(hs))[:size]  # one chunk: no 20 MB copy

@@ -9,7 +9,7 @@ sequence with its critic loss added (``extra_loss``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import torch
@@ -25,14 +25,17 @@ def objective_step(objective: Objective, encoder: nn.Module, batch: Batch,
                    optimizers: Sequence[torch.optim.Optimizer | None], *, z: Tensor | None = None,
                    extra_loss: Tensor | None = None, weight: float = 1.0, grad_clip: float = 0.0,
                    precision: str = "fp32", name: str = "loss", where: str = "",
-                   run_dir: Path | str | None = None) -> dict[str, float]:
+                   run_dir: Path | str | None = None, clip_per_optimizer: bool = False,
+                   before_step: Callable[[], None] | None = None) -> dict[str, float]:
     """One step on ``loss = extra_loss + weight * objective.loss(encoder, batch, z)``.
 
     optimizers: every optimizer whose parameters the loss trains (encoder and the objective's heads;
     None entries skipped), zeroed and stepped together. z: the encoder's output on the caller's own
     view, with grad (reuse: one encoder pass), or None: the objective encodes the views it builds.
     extra_loss: a loss of the caller's (a critic's) added before the single backward. grad_clip > 0:
-    clip the global norm of all their parameters' gradients. The loss runs under bf16 autocast when
+    clip the global norm of all their parameters' gradients (``clip_per_optimizer``: of each optimizer's
+    own, as SAC clips). before_step: called between backward and the steps (e.g. a diagnostic that
+    reads the raw gradients). The loss runs under bf16 autocast when
     ``precision="bf16"`` on the batch's device. Returns ``{name: loss, **objective metrics}``;
     raises ``NonFiniteLoss`` naming ``where`` (and ``run_dir``'s checkpoints) on a NaN / inf loss.
     """
@@ -47,9 +50,13 @@ def objective_step(objective: Objective, encoder: nn.Module, batch: Batch,
     metrics = {name: loss.item(), **metrics}
     check_losses(metrics, where, run_dir)
     loss.backward()
+    if before_step is not None:
+        before_step()
     if grad_clip > 0:
-        params = [p for opt in optimizers for group in opt.param_groups for p in group["params"]]
-        torch.nn.utils.clip_grad_norm_(params, grad_clip)
+        groups = [[opt] for opt in optimizers] if clip_per_optimizer else [optimizers]
+        for group in groups:
+            params = [p for opt in group for param_group in opt.param_groups for p in param_group["params"]]
+            torch.nn.utils.clip_grad_norm_(params, grad_clip)
     for opt in optimizers:
         opt.step()
     objective.after_update(encoder)
