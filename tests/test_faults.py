@@ -38,7 +38,7 @@ def _run_dir(runs: Path) -> Path:
 
 def _spawn(runs: Path, command: str, preset: str, overrides: list[str], kill_after: float | None = None):
     """Run ``visrep COMMAND`` in a subprocess; SIGKILL it ``kill_after`` seconds after it made its run dir
-    (None: let it finish). Returns the run dir and the seconds it ran after making it."""
+    (None: let it finish). Returns the run dir and the seconds from making it to its last checkpoint."""
     env = {**os.environ, "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([sys.executable, "-m", "visrep.cli", command, preset, f"runs_dir={runs}", *overrides],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=runs.parent)
@@ -47,7 +47,7 @@ def _spawn(runs: Path, command: str, preset: str, overrides: list[str], kill_aft
         while not list(runs.glob("*/seed*/*/config.yaml")) and proc.poll() is None:
             assert time.monotonic() < deadline, "the run never made its run dir"
             time.sleep(0.01)
-        made = time.monotonic()
+        made = time.time()
         if kill_after is None:
             assert proc.wait(timeout=120) == 0
         else:
@@ -56,7 +56,9 @@ def _spawn(runs: Path, command: str, preset: str, overrides: list[str], kill_aft
     finally:
         proc.kill()
         proc.wait()
-    return _run_dir(runs), time.monotonic() - made
+    run_dir = _run_dir(runs)
+    last = max((p.stat().st_mtime for p in checkpoint.list_checkpoints(run_dir)), default=made)
+    return run_dir, last - made
 
 
 def _resume(command: str, run_dir: Path, capsys) -> str:
@@ -124,7 +126,7 @@ def _pretrain_preset(tmp_path: Path) -> Path:
     preset.write_text(
         "encoder: {name: conv6, channels: [4, 4, 4, 4, 4, 4], final_relu: false}\n"
         "objective: {name: vae}\n"
-        f"pretrain: {{dataset: {data}, epochs: 6, batch_size: 4, checkpoint_every_epochs: 1, figures: false}}\n"
+        f"pretrain: {{dataset: {data}, epochs: 40, batch_size: 4, checkpoint_every_epochs: 1, figures: false}}\n"
         "seed: 3\n")
     return preset
 
