@@ -58,6 +58,7 @@ class SACConfig:
     grad_clip: float = 0.0  # 0: off
     micro_batch: int = 0  # > 0: critic forward/backward in chunks of this many rows (accel.row_chunks; same math)
     oscillation_window: int = 0  # > 0: log the AIC study's oscillation indicator of the last conv over T updates
+    diagnostics: bool = False  # log diagnostics/* (gradient norms before clipping, |z|, max |r|, discounts; issue 12)
 
     def __post_init__(self):
         check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth", "critic_target_update_every",
@@ -222,7 +223,7 @@ class SAC:
         w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
         optimizers = [self.critic_opt, self.objective_opt]
         _zero_grad(optimizers)
-        hs, qs, critic_loss, metrics = [], [], 0.0, {}
+        hs, qs, z_norms, critic_loss, metrics = [], [], [], 0.0, {}
         # row chunks accumulate the same gradient; with an objective the whole batch (all negatives)
         for rows in accel.row_chunks(len(obs), cfg.micro_batch if self.objective is None else 0):
             with torch.no_grad() if self.frozen else torch.enable_grad():
@@ -232,10 +233,13 @@ class SAC:
             critic_loss += loss.item()
             hs.append(h.detach())
             qs.append(q1.detach())
+            if cfg.diagnostics:
+                z_norms.append(z.detach().norm(dim=-1))
             if self.objective is None:
                 _backward(loss, "critic/loss")
         if self.objective is None:
             metrics.update(self.oscillation())  # the critic's encoder gradient, before clipping
+            metrics.update(self._critic_grad_norms())
             self._clip_and_step(optimizers)
         else:  # the joint step: critic loss + aux_weight * objective loss, one backward (the pretrain step's shape)
             check_finite(critic_loss, "critic/loss", "a SAC update")
@@ -243,10 +247,13 @@ class SAC:
             metrics = objective_step(self.objective, self.encoder, batch, optimizers, z=z[:size], extra_loss=loss,
                                      weight=cfg.aux_weight, grad_clip=cfg.grad_clip, clip_per_optimizer=True,
                                      precision=self.precision, name="critic/total_loss", where="a SAC update",
-                                     before_step=lambda: diagnostics.update(self.oscillation()))
+                                     before_step=lambda: diagnostics.update(self.oscillation(),
+                                                                            **self._critic_grad_norms()))
             metrics.update(diagnostics)
         metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
                         "critic/target_q": target_q.mean().item()})
+        if cfg.diagnostics:
+            metrics.update(batch_diagnostics(batch, target_q, torch.cat(z_norms)[:size]))
         return metrics, (hs[0] if len(hs) == 1 else torch.cat(hs))[:size]  # one chunk: no 20 MB copy
 
     def _q_net(self, critic: nn.Module, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
@@ -261,18 +268,42 @@ class SAC:
             action, log_prob, _ = self.actor.sample(self._actor_input(h))
         q1, q2 = self._q_net(self.critic, z, action)
         actor_loss = (self.alpha.detach() * log_prob - torch.min(q1, q2)).mean()
-        self._step([self.actor_opt], actor_loss, "actor/loss")
+        actor_grad_norm = self._step([self.actor_opt], actor_loss, "actor/loss")
         alpha_loss = (self.alpha * (-log_prob.detach() - self.target_entropy)).mean()
         self._step([self.alpha_opt], alpha_loss, "alpha/loss")
-        return {"actor/loss": actor_loss.item(), "actor/entropy": -log_prob.mean().item(),
-                "alpha/value": self.alpha.item(), "alpha/loss": alpha_loss.item()}
+        metrics = {"actor/loss": actor_loss.item(), "actor/entropy": -log_prob.mean().item(),
+                   "alpha/value": self.alpha.item(), "alpha/loss": alpha_loss.item()}
+        if self.cfg.diagnostics:
+            metrics["diagnostics/actor_grad_norm"] = actor_grad_norm
+        return metrics
 
-    def _step(self, optimizers: list, loss: Tensor, name: str) -> None:
+    def _step(self, optimizers: list, loss: Tensor, name: str) -> float:
         """Gradients for these optimizers' parameters only: the actor loss runs through the critic,
-        whose weight gradients it must not pay for (nor leave behind)."""
+        whose weight gradients it must not pay for (nor leave behind). Returns their gradient norm
+        before clipping when ``diagnostics`` is on (NaN when off: not computed)."""
         _zero_grad(optimizers)
         _backward(loss, name, optimizer_params(optimizers))
+        norm = grad_norm(optimizer_params(optimizers)) if self.cfg.diagnostics else float("nan")
         self._clip_and_step(optimizers)
+        return norm
+
+    def _critic_grad_norms(self) -> dict[str, float]:
+        """The critic step's gradient norms, before clipping, of the Q networks and of the encoder
+        (critic loss plus any objective loss), when ``diagnostics`` is on."""
+        if not self.cfg.diagnostics:
+            return {}
+        return {"diagnostics/critic_grad_norm": grad_norm(self.critic.parameters()),
+                "diagnostics/encoder_grad_norm": grad_norm(self.encoder.parameters())}
+
+    @torch.no_grad()
+    def q_values(self, batch: Batch) -> Tensor:
+        """Q1(f(s), a) of the batch's unaugmented observations, encoder in eval mode, drawing no random
+        numbers (the off-policy loop compares it with the replay's Monte-Carlo returns). (B, 1) float32."""
+        batch = batch.to(self.device)
+        with evaluating(self.encoder, self.critic):
+            _, z = self._features(self.encoder, batch.obs)
+            q1, _ = self._q_net(self.critic, z, batch.action)
+        return q1.cpu()
 
     def _clip_and_step(self, optimizers: list) -> None:
         optimizers = [opt for opt in optimizers if opt is not None]
@@ -326,6 +357,22 @@ class SAC:
 def make_sac(cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,
              objective: nn.Module | None = None, precision: str = "fp32", channels_last: bool = False) -> SAC:
     return SAC(cfg, encoder, obs_shape, action_space, device, objective, precision, channels_last)
+
+
+def grad_norm(params) -> float:
+    """The global L2 norm of these parameters' gradients (those without one skipped)."""
+    grads = [p.grad.detach().float() for p in params if p.grad is not None]
+    return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads]))) if grads else 0.0
+
+
+def batch_diagnostics(batch: Batch, target_q: Tensor, z_norm: Tensor) -> dict[str, float]:
+    """Cheap per-update facts about what the critic regressed (issue 12): the batch's largest |r| and its
+    smallest / mean discount, the largest target, and the mean L2 norm of the encoder features z."""
+    return {"diagnostics/reward_abs_max": batch.reward.abs().max().item(),
+            "diagnostics/discount_min": batch.discount.min().item(),
+            "diagnostics/discount_mean": batch.discount.mean().item(),
+            "diagnostics/target_q_max": target_q.max().item(),
+            "diagnostics/z_norm": z_norm.mean().item()}
 
 
 def _oscillation_hook(encoder: nn.Module, window: int):

@@ -220,10 +220,8 @@ class ReplayBuffer:
 
     def sample_at(self, idx: np.ndarray) -> Batch:
         """The transitions at absolute indices ``idx`` (B,) (from ``epoch_indices``), as ``sample`` builds them."""
-        idx = np.asarray(idx, dtype=np.int64)
+        idx = self._check_indices(idx)
         slots = idx % self.capacity
-        if idx.size == 0 or not self._ready[slots].all() or (idx < self._num_frames - self.capacity).any():
-            raise ValueError("sample_at needs indices of ready transitions still in the buffer (epoch_indices)")
         ep_start = self._ep_start[slots]
         reward, discount, steps = self._n_step(idx)
         # one gather for obs and next_obs: a single allocation, split into two contiguous halves
@@ -236,6 +234,36 @@ class ReplayBuffer:
             discount=torch.from_numpy(discount[:, None]),
             next_obs=torch.from_numpy(next_obs),
         )
+
+    def mc_returns(self, idx: np.ndarray) -> np.ndarray:
+        """The discounted Monte-Carlo return sum_{k>=0} gamma^k r_{t+k} of each transition's episode from
+        its position t to the episode's end, at absolute indices ``idx`` (B,) (from ``epoch_indices``).
+
+        NaN for a transition of the episode still running (its end is not yet seen). The sum stops at
+        the episode's end either way: after a termination it is the exact return, after a time limit
+        (every DMC episode) it omits gamma^(T-t) V(s_T), so compare it with Q far from the end.
+        Returns float64 (B,). Diagnostics only (issue 12): walks each episode, not for every update.
+        """
+        idx = self._check_indices(idx)
+        total = np.zeros(len(idx), np.float64)
+        weight = np.ones(len(idx), np.float64)
+        alive = np.ones(len(idx), bool)  # the episode has not ended before this frame
+        frame = idx + 1  # step t+k arrives at frame t+k+1
+        while alive.any():
+            unseen = alive & (frame >= self._num_frames)  # reached the newest frame: still running
+            total[unseen], alive = np.nan, alive & ~unseen
+            slot = frame % self.capacity
+            total += np.where(alive, weight * self._reward[slot], 0.0)
+            alive &= ~self._ended[slot]
+            weight, frame = weight * self.gamma, frame + 1
+        return total
+
+    def _check_indices(self, idx: np.ndarray) -> np.ndarray:
+        idx = np.asarray(idx, dtype=np.int64)
+        slots = idx % self.capacity
+        if idx.size == 0 or not self._ready[slots].all() or (idx < self._num_frames - self.capacity).any():
+            raise ValueError("sample_at needs indices of ready transitions still in the buffer (epoch_indices)")
+        return idx
 
     def _sample_indices(self, batch_size: int) -> np.ndarray:
         """(B,) absolute indices drawn uniformly from the ready transitions (rejection sampling)."""

@@ -32,6 +32,8 @@ class OffPolicyTrainer:
         self.replay = build_replay(cfg, self.env)
         self.frame_channels = self.replay.frame_shape[0]
         self.rng = np.random.default_rng(cfg.seed)  # seed-phase random actions
+        # diagnostics draw their own transitions: the run's replay / torch RNG streams stay untouched
+        self.diagnostics_rng = np.random.default_rng(cfg.seed + 20_000)
 
     @property
     def counters(self) -> dict:
@@ -100,12 +102,34 @@ class OffPolicyTrainer:
                     s.check(metrics)
                     for key, value in metrics.items():
                         updates[key].append(value)
+                if c["frame"] // cfg.log_every_frames > (c["frame"] - int(info.get("frames", self.action_repeat))
+                                                         ) // cfg.log_every_frames:
+                    self._log_q_minus_mc()
             if not done:
                 s.evaluate_if_due(self.agent, self.eval_env)
         c["episode"] += 1
         s.logger.log("train", c["frame"], {"episode": c["episode"], "episode_return": total,
                                            "episode_length": length, "fps": s.fps(),
                                            **{k: float(np.mean(v)) for k, v in updates.items()}})
+
+
+    def _log_q_minus_mc(self) -> None:
+        """``diagnostics/q_minus_mc`` (diagnostics.csv): Q of replayed transitions minus the discounted
+        Monte-Carlo return of their finished episodes (issue 12; biased low near a time limit)."""
+        if (not getattr(self.cfg.agent, "diagnostics", False) or not hasattr(self.agent, "q_values")
+                or len(self.replay) == 0):
+            return
+        idx = self.replay.epoch_indices(self.diagnostics_rng)[: self.cfg.agent.batch_size]
+        mc = self.replay.mc_returns(idx)
+        finished = ~np.isnan(mc)
+        if not finished.any():
+            return
+        q = self.agent.q_values(self.replay.sample_at(idx[finished])).numpy()[:, 0]
+        self.session.logger.log("diagnostics", self.counters["frame"], {
+            "step": self.counters["step"], "diagnostics/q": float(q.mean()),
+            "diagnostics/mc_return": float(mc[finished].mean()),
+            "diagnostics/q_minus_mc": float((q - mc[finished]).mean()),
+            "diagnostics/finished_fraction": float(finished.mean())})
 
 
 def run(cfg: Config, run_dir: Path, resume: bool = False) -> dict:
