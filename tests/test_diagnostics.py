@@ -149,3 +149,16 @@ def test_diagnostics_are_off_by_default_in_the_loop(tmp_path):
     off_policy.run(cfg, run_dir)
     assert not (run_dir / "diagnostics.csv").exists()
     assert cfg.agent.diagnostics is False
+
+
+# ---------------------------------------------------------------- the DrQ-paper preset
+def test_walker_drq_paper_preset_holds_the_authors_settings():
+    """github denisyarats/drq config.yaml + drq.py: one tau for the whole target critic (encoder included),
+    the temperature's Adam at lr 1e-3 with default betas, batch 512, K = M = 2, action repeat 2."""
+    cfg = config.load("dmc/walker_walk-drq-paper")
+    a = cfg.agent
+    assert (a.critic_tau, a.encoder_tau, a.alpha_lr, a.alpha_beta1, a.init_temperature) == (0.01, 0.01, 1e-3, 0.9, 0.1)
+    assert (a.batch_size, a.k_target, a.m_q, a.critic_lr, a.actor_lr) == (512, 2, 2, 1e-3, 1e-3)
+    assert (a.critic_target_update_every, a.actor_update_every, a.log_std_min, a.log_std_max) == (2, 2, -10.0, 2.0)
+    assert (cfg.env.action_repeat, cfg.env.frame_stack, cfg.seed_frames, cfg.replay.capacity) == (2, 3, 2000, 100_000)
+    assert a.diagnostics
