@@ -215,6 +215,8 @@ def test_visrep_pretrain_on_expert_demos(fake_demos, tmp_path, name):
 
     figure = "ssl_vicreg_terms.png" if name == "vicreg" else "ssl_byol_simclr.png"
     assert [p.name for p in ssl_loss_figures([run_dir], tmp_path / "figures")] == [figure]
+    assert main(["report", str(tmp_path), "--out", str(tmp_path / "report")]) == 0  # Figs. 7-8 from visrep report
+    assert (tmp_path / "report" / figure).stat().st_size > 0
     cfg = config.from_dict({"encoder": {"name": "resnet", "width": 4, "feature_dim": 0,
                                         "checkpoint": str(run_dir), "freeze": True}}).encoder
     encoder = build_encoder(cfg, (3, 16, 16))

@@ -32,8 +32,12 @@ def main(args: argparse.Namespace) -> int:
     from visrep.analysis.curves import aggregate, find_runs, group_runs, markdown_table, plot
 
     runs = find_runs(args.runs)
+    ssl = _ssl_figures(args.runs, args.out)  # pretrain runs (no eval.csv): the SSL study's Figs. 7-8
     if not runs:
-        print("visrep report: no run dirs with an eval.csv found")
+        if ssl:
+            print(f"wrote {', '.join(str(p) for p in ssl)}")
+            return 0
+        print("visrep report: no run dirs with an eval.csv (or pretraining runs with SSL losses) found")
         return 1
     groups = {name: aggregate(members, args.metric) for name, members in group_runs(runs).items()}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -64,3 +68,16 @@ def main(args: argparse.Namespace) -> int:
     print(table)
     print(f"wrote {args.out / 'curves.png'} and {args.out / 'final_returns.md'}")
     return 0
+
+
+def _ssl_figures(paths: list[Path], out: Path) -> list[Path]:
+    """Figs. 7-8 of the visual-imitation study (VICReg's terms, BYOL vs SimCLR) from the self-supervised
+    pretraining runs among ``paths`` (run dirs with a pretrain.json, or folders holding them)."""
+    from visrep.analysis.ssl_curves import ssl_loss_figures
+
+    dirs = sorted({p.parent for root in paths for p in
+                   ([root / "pretrain.json"] if (root / "pretrain.json").is_file() else root.rglob("pretrain.json"))})
+    if not dirs:
+        return []
+    out.mkdir(parents=True, exist_ok=True)
+    return list(ssl_loss_figures(dirs, out))
