@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--imitation-table", action="store_true",
                         help="imitation runs: the visual-imitation study's Table 1 grid (encoder x actor x task, "
                              "mean ± std over seeds, expert row, the study's numbers beside): imitation_table.md/.csv")
+    parser.add_argument("--vizdoom-table", action="store_true",
+                        help="the AIC study's VizDoom Table 1: return and survival time mean / std / min / max over "
+                             "the final evaluation's episodes, pooled over seeds: vizdoom_table.md/.csv")
     parser.add_argument("--stats", action="store_true",
                         help="rliable statistics over seeds (IQM, mean, median, optimality gap with bootstrap CIs, "
                              "IQM over frames, performance profiles, P(improvement)): stats_*.csv/.png")
@@ -61,6 +64,13 @@ def main(args: argparse.Namespace) -> int:
         (args.out / "imitation_table.md").write_text(imitation_table.markdown(rows))
         imitation_table.write_csv(rows, args.out / "imitation_table.csv")
         table += "\n" + imitation_table.markdown(rows)
+    if args.vizdoom_table:  # analysis/vizdoom_table.py
+        from visrep.analysis import vizdoom_table
+
+        rows = vizdoom_table.build_table(runs)
+        (args.out / "vizdoom_table.md").write_text(vizdoom_table.markdown(rows))
+        vizdoom_table.write_csv(rows, args.out / "vizdoom_table.csv")
+        table += "\n" + vizdoom_table.markdown(rows)
     if args.stats or args.html:  # analysis/stats.py, analysis/html.py
         from visrep.analysis.html import stats_and_html
 
