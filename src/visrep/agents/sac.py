@@ -86,11 +86,9 @@ def agent_augment(name: str, pad: int, inputs: accel.InputPath | None = None):
     agent's ``inputs`` when given); resized_crop: RAD's crop (a random crop of at least H - 2*pad
     pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
     """
-    if name == "shift":
-        return inputs.shift(pad) if inputs is not None else augmentations.get("shift", pad=pad)
-    if name == "resized_crop":
-        return lambda x: augmentations.random_resized_crop(x, min_size=x.shape[-1] - 2 * pad)
-    return augmentations.get(name)
+    if name == "shift" and inputs is not None:
+        return inputs.shift(pad)
+    return augmentations.build(name, pad=pad)  # the one builder (objectives use it too)
 
 
 def optimizer_params(optimizers: list) -> list[Tensor]:
