@@ -34,9 +34,9 @@ import torch
 from visrep import checkpoint
 from visrep.config import Config
 from visrep.errors import CheckpointError, ConfigError
-from visrep.train.builders import build_parts, build_replay, random_action
+from visrep.train.builders import build_parts, build_replay
 from visrep.train.evaluate import episode_seed
-from visrep.train.session import Session
+from visrep.train.session import Session, replay_step
 from visrep.utils import generator_state, set_generator_state
 
 COLLECT, REPRESENT, POLICY = 0, 1, 2
@@ -261,15 +261,9 @@ class AlternatingTrainer:
         self.replay.add_first(obs[-self.frame_channels:])
         done, total, length, updates = False, 0.0, 0, defaultdict(list)
         while not done:
-            if c["frame"] < cfg.seed_frames:
-                action = random_action(self.rng, self.env.action_space)
-            else:
-                action = self.agent.act(obs, c["step"], eval_mode=False)
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            self.replay.add(action, float(reward), obs[-self.frame_channels:], bool(terminated), bool(truncated))
-            done = terminated or truncated
-            total, length = total + float(reward), length + 1
-            s.add_frames(int(info.get("frames", self.action_repeat)))
+            obs, reward, done = replay_step(s, self.env, self.agent, self.replay, self.rng, obs, cfg.seed_frames,
+                                            self.action_repeat)
+            total, length = total + reward, length + 1
             if self.alt.mode == "stepping":
                 self._stepping_updates(updates)
         c["episode"] += 1

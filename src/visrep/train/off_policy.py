@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from visrep.config import Config
-from visrep.train.builders import build_parts, build_replay, random_action
+from visrep.train.builders import build_parts, build_replay
 from visrep.train.evaluate import episode_seed
-from visrep.train.session import Session
+from visrep.train.session import Session, replay_step
 from visrep.utils import generator_state, set_generator_state
 
 
@@ -86,15 +86,10 @@ class OffPolicyTrainer:
         self.replay.add_first(obs[-self.frame_channels:])
         done, total, length, updates = False, 0.0, 0, defaultdict(list)
         while not done:
-            if c["frame"] < cfg.seed_frames:
-                action = random_action(self.rng, self.env.action_space)
-            else:
-                action = self.agent.act(obs, c["step"], eval_mode=False)
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            self.replay.add(action, float(reward), obs[-self.frame_channels:], bool(terminated), bool(truncated))
-            done = terminated or truncated
-            total, length = total + float(reward), length + 1
-            s.add_frames(int(info.get("frames", self.action_repeat)))
+            before = c["frame"]
+            obs, reward, done = replay_step(s, self.env, self.agent, self.replay, self.rng, obs, cfg.seed_frames,
+                                            self.action_repeat)
+            total, length = total + reward, length + 1
             if (c["frame"] >= cfg.seed_frames and c["step"] % cfg.update_every_steps == 0
                     and len(self.replay) >= cfg.agent.batch_size):
                 for _ in range(cfg.updates_per_step):
@@ -102,8 +97,7 @@ class OffPolicyTrainer:
                     s.check(metrics)
                     for key, value in metrics.items():
                         updates[key].append(value)
-                if c["frame"] // cfg.log_every_frames > (c["frame"] - int(info.get("frames", self.action_repeat))
-                                                         ) // cfg.log_every_frames:
+                if c["frame"] // cfg.log_every_frames > before // cfg.log_every_frames:
                     self._log_q_minus_mc()
             if not done:
                 s.evaluate_if_due(self.agent, self.eval_env)

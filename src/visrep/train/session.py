@@ -164,6 +164,24 @@ class Session:
         self.logger.close()
 
 
+def replay_step(session: Session, env: Any, agent: Any, replay: Any, rng: Any, obs: Any, seed_frames: int,
+                action_repeat: int) -> tuple[Any, float, bool]:
+    """One env step of a replay-buffer loop: a uniform random action during the first ``seed_frames``
+    (drawn from ``rng``), else the agent's exploring action; the transition's latest frame into
+    ``replay``; the frames counted. Returns (next obs, reward, episode ended)."""
+    c = session.counters
+    if c["frame"] < seed_frames:
+        from visrep.train.builders import random_action
+
+        action = random_action(rng, env.action_space)
+    else:
+        action = agent.act(obs, c["step"], eval_mode=False)
+    obs, reward, terminated, truncated, info = env.step(action)
+    replay.add(action, float(reward), obs[-replay.frame_shape[0]:], bool(terminated), bool(truncated))
+    session.add_frames(int(info.get("frames", action_repeat)))
+    return obs, float(reward), bool(terminated or truncated)
+
+
 def _warn(message: str) -> None:
     import sys
 
