@@ -45,6 +45,8 @@ class TrainConfig:
     tensorboard: bool = True
     progress: bool = True
     torch_threads: int = 0  # 0: leave torch's default
+    flush_denormal: bool = False  # CPU: denormal floats as zero (Adam's second moments of tiny gradients
+    # drift into them and cost ~4x per op; docs/methods/sac.md "The fast state update"); no-op where unsupported
     runs_dir: str = "runs"
     run_name: str = ""  # default: the preset name
     init_from: str = ""  # run dir (or checkpoint file) to initialise weights from

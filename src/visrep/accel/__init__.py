@@ -10,6 +10,8 @@ compiler, no AMX or another device (CUDA) leave only the plain path.
 - ``maps``: ``MapLinear``, the head that reads a channels_last map in place; ``trunk_output``.
 - ``inputs``: ``InputPath`` (layout and dtype of an agent's pixel batches, the DrQ shift written in
   them) and ``row_chunks`` (a loss over row chunks, same gradient).
+- ``mlp_update``: SAC's update for MLP-only (state) agents as functions of tensors, eager or compiled,
+  wide layers optionally in bf16; ``optim.adam_step``: a fused Adam step without the Python around it.
 """
 
 from __future__ import annotations
@@ -18,5 +20,7 @@ from visrep.accel.fused import conv_relu_stack
 from visrep.accel.inputs import InputPath, row_chunks
 from visrep.accel.maps import MapLinear, takes_maps, trunk_output
 from visrep.accel.native import status
+from visrep.accel.optim import adam_step
 
-__all__ = ["InputPath", "MapLinear", "conv_relu_stack", "row_chunks", "status", "takes_maps", "trunk_output"]
+__all__ = ["InputPath", "MapLinear", "adam_step", "conv_relu_stack", "row_chunks", "status", "takes_maps",
+           "trunk_output"]

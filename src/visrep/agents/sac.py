@@ -8,6 +8,7 @@ averaged over K and Q loss over M augmentations); Hansen et al. 2021 (SVEA, task
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +60,9 @@ class SACConfig:
     micro_batch: int = 0  # > 0: critic forward/backward in chunks of this many rows (accel.row_chunks; same math)
     oscillation_window: int = 0  # > 0: log the AIC study's oscillation indicator of the last conv over T updates
     diagnostics: bool = False  # log diagnostics/* (gradient norms before clipping, |z|, max |r|, discounts; issue 12)
+    # the state-SAC fast update (identity encoder only; accel/mlp_update.py, docs/methods/sac.md):
+    update_path: str = "modules"  # modules | functional (same math, eager, fewer ops) | compiled (torch.compile)
+    mlp_precision: str = "fp32"  # fp32 | bf16 | auto (bf16 where probed fast): wide MLP layers, non-modules paths
 
     def __post_init__(self):
         check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth", "critic_target_update_every",
@@ -71,6 +75,15 @@ class SACConfig:
         for key in ("augment", "svea_augment"):
             if getattr(self, key) not in AGENT_AUGMENTS:
                 raise ValueError(f"agent.{key}={getattr(self, key)!r}; choose one of: {', '.join(AGENT_AUGMENTS)}")
+        from visrep.accel.mlp_update import MLP_PRECISIONS, UPDATE_PATHS
+
+        if self.update_path not in UPDATE_PATHS:
+            raise ConfigError(f"agent.update_path={self.update_path!r}; choose one of: {', '.join(UPDATE_PATHS)}")
+        if self.mlp_precision not in MLP_PRECISIONS:
+            raise ConfigError(f"agent.mlp_precision={self.mlp_precision!r}; choose one of: {', '.join(MLP_PRECISIONS)}")
+        if self.mlp_precision != "fp32" and self.update_path == "modules":
+            raise ConfigError(f"agent.mlp_precision={self.mlp_precision} applies to the functional update only; set "
+                              "agent.update_path=functional or compiled (or precision=bf16 for the modules path)")
         if self.svea and self.m_q > 1:  # Eq. 10 has one view per stream; extra views would be dropped
             raise ConfigError(f"agent.svea=true takes one view per stream (Eq. 10), got agent.m_q={self.m_q}; "
                               "set agent.m_q=1")
@@ -139,6 +152,26 @@ class SAC:
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
         self.oscillation = _oscillation_hook(self.encoder, cfg.oscillation_window)
+        self.fast = self._fast_update() if cfg.update_path != "modules" else None
+
+    def _fast_update(self):
+        """The functional / compiled update of ``accel.mlp_update``: MLPs on states only."""
+        from visrep.accel.mlp_update import MLPUpdate
+
+        cfg = self.cfg
+        blockers = [what for what, bad in (
+            ("an encoder with parameters (it needs encoder.name=identity)",
+             any(True for _ in self.encoder.parameters())),
+            ("pixel observations", getattr(self.encoder, "pixels", False)),
+            ("an objective", self.objective is not None), ("agent.augment", cfg.augment != "none"),
+            ("agent.k_target / m_q > 1", cfg.k_target > 1 or cfg.m_q > 1), ("agent.svea", cfg.svea),
+            ("agent.actor_head=shared", cfg.actor_head != "own"), ("agent.micro_batch", cfg.micro_batch > 0),
+            ("agent.oscillation_window", cfg.oscillation_window > 0), ("agent.diagnostics", cfg.diagnostics),
+            ("precision=bf16 (use agent.mlp_precision)", self.precision != "fp32")) if bad]
+        if blockers:
+            raise ConfigError(f"agent.update_path={cfg.update_path} is SAC on states through MLPs only; this run has "
+                              f"{', '.join(blockers)}: set agent.update_path=modules")
+        return MLPUpdate(self, cfg.update_path, cfg.mlp_precision)
 
     @property
     def alpha(self) -> Tensor:
@@ -173,6 +206,9 @@ class SAC:
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        if self.fast is not None:  # the same policy (and random draw) without the module machinery
+            noise = None if eval_mode else torch.randn(1, self.action_dim, device=self.device)
+            return self.fast.act(obs_t, noise)[0].cpu().numpy()
         with evaluating(self.encoder, self.actor), autocast(self.device, self.precision):
             h = self._actor_input(self._trunk(self.encoder, obs_t))
             if eval_mode:  # the policy mean, drawing no random numbers
@@ -184,12 +220,45 @@ class SAC:
     def update(self, batch: Batch, step: int) -> dict[str, float]:
         """Augment, encode once, critic (+ objective) step, actor/alpha on detached features, EMA targets."""
         batch = batch.to(self.device)
+        if self.fast is not None:
+            return self._update_functional(batch, step)
         metrics, h = self._update_critic(batch)
         if step % self.cfg.actor_update_every == 0:
             metrics.update(self._update_actor_and_alpha(h.detach()))  # actor must not train the encoder
         if step % self.cfg.critic_target_update_every == 0:
             soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
             soft_update_(self.encoder_target, self.encoder, self.cfg.encoder_tau)
+        return metrics
+
+    def _update_functional(self, batch: Batch, step: int) -> dict[str, float]:
+        """``update`` through ``accel.mlp_update``: the same losses, order of steps and random draws
+        (the target's next-action noise, then the actor's), gradients from ``torch.func``."""
+        from visrep.accel.mlp_update import set_grads
+
+        step_ = functools.partial(self._clip_and_step, fast=True)
+        cfg, fast, size = self.cfg, self.fast, len(batch)
+        noise = torch.randn(size, self.action_dim, device=self.device)
+        grads, loss, q, target_q = fast.critic(batch.obs, batch.action, batch.reward, batch.discount, batch.next_obs,
+                                               noise)
+        critic_loss = loss.item()
+        check_finite(critic_loss, "critic/loss", "a SAC update")
+        set_grads(fast.critic_params, grads)
+        step_([self.critic_opt])
+        metrics = {"critic/loss": critic_loss, "critic/q": q.item(), "critic/target_q": target_q.item()}
+        if step % cfg.actor_update_every == 0:
+            noise = torch.randn(size, self.action_dim, device=self.device)
+            actor_grads, alpha_grad, actor_loss, alpha_loss, entropy = fast.actor_alpha(batch.obs, noise)
+            actor_value, alpha_value = actor_loss.item(), alpha_loss.item()
+            check_finite(actor_value, "actor/loss", "a SAC update")
+            check_finite(alpha_value, "alpha/loss", "a SAC update")
+            set_grads(fast.actor_params, actor_grads)
+            step_([self.actor_opt])
+            self.log_alpha.grad = alpha_grad
+            step_([self.alpha_opt])
+            metrics.update({"actor/loss": actor_value, "actor/entropy": entropy.item(),
+                            "alpha/value": self.alpha.item(), "alpha/loss": alpha_value})
+        if step % cfg.critic_target_update_every == 0:
+            fast.soft_update_critic(cfg.critic_tau)  # the identity encoder has no weights to average
         return metrics
 
     @torch.no_grad()
@@ -303,13 +372,17 @@ class SAC:
             q1, _ = self._q_net(self.critic, z, batch.action)
         return q1.cpu()
 
-    def _clip_and_step(self, optimizers: list) -> None:
+    def _clip_and_step(self, optimizers: list, fast: bool = False) -> None:
+        """Clip (``grad_clip``) and step; ``fast``: fused Adam's kernel called directly (accel.optim, same values)."""
         optimizers = [opt for opt in optimizers if opt is not None]
         if self.cfg.grad_clip > 0:
             for opt in optimizers:
                 torch.nn.utils.clip_grad_norm_(optimizer_params([opt]), self.cfg.grad_clip)
         for opt in optimizers:
-            opt.step()
+            if fast:
+                accel.adam_step(opt)
+            else:
+                opt.step()
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> dict[str, nn.Module]:

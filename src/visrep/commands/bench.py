@@ -9,7 +9,7 @@ from visrep import registry
 
 BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run", "knn": "visrep.bench.knn:run",
            "ssl": "visrep.bench.ssl:run", "aic": "visrep.bench.aic:run",
-           "vizdoom": "visrep.bench.vizdoom:run"}
+           "vizdoom": "visrep.bench.vizdoom:run", "sac-state": "visrep.bench.sac_state:run"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +18,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-render", action="store_true", help="throughput: skip the dm_control render timing")
-    parser.add_argument("--steps", type=int, default=512, help="ppo: agent steps per measure")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="ppo / vizdoom: agent steps per measure (512); sac-state: env steps per contender (6000)")
+    parser.add_argument("--seed-steps", type=int, default=1000, help="sac-state: random steps before the updates")
+    parser.add_argument("--threads", type=int, default=1, help="sac-state: torch threads of every contender")
+    parser.add_argument("--no-modules", action="store_true", help="sac-state: skip visrep's module-path baseline")
     parser.add_argument("--no-sb3", action="store_true", help="ppo: skip stable-baselines3")
 
 
@@ -32,9 +36,12 @@ def main(args: argparse.Namespace) -> int:
     elif args.which == "aic":  # ResNet-18 SAC update / AIC representation step: try --batch-size 16 on 2 cores
         result = registry.resolve(BENCHES["aic"])(args.batch_size, args.repeats)
     elif args.which == "vizdoom":  # env steps/s with / without render, DQN ResNet-18 update bf16+CL vs fp32
-        result = registry.resolve(BENCHES["vizdoom"])(args.batch_size, args.repeats, args.steps)
+        result = registry.resolve(BENCHES["vizdoom"])(args.batch_size, args.repeats, args.steps or 512)
+    elif args.which == "sac-state":  # visrep vs stable-baselines3 state SAC, whole loops: minutes
+        result = registry.resolve(BENCHES["sac-state"])(args.steps or 6000, args.seed_steps, args.threads,
+                                                        not args.no_sb3, not args.no_modules)
     else:
-        result = registry.resolve(BENCHES[args.which])(args.steps, 0, not args.no_sb3)
+        result = registry.resolve(BENCHES[args.which])(args.steps or 512, 0, not args.no_sb3)
     if args.json:
         print(json.dumps(result))
     else:

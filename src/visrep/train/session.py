@@ -45,6 +45,7 @@ class Session:
         self.cfg, self.run_dir = cfg, Path(run_dir)
         if cfg.torch_threads > 0:
             torch.set_num_threads(cfg.torch_threads)
+        torch.set_flush_denormal(bool(cfg.flush_denormal))  # False where the CPU cannot (no-op)
         seed_everything(cfg.seed)
         self.counters: dict[str, Any] = {**BASE_COUNTERS, "next_checkpoint": cfg.checkpoint_every_frames or cfg.frames,
                                          **extra_counters}

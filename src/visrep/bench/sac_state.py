@@ -1,0 +1,128 @@
+"""State SAC, visrep vs Stable-Baselines3, on the same DMC task, budget and thread count (issue 19).
+
+``visrep bench sac-state [--steps 6000] [--seed-steps 1000] [--json]``. Each contender runs the whole
+training loop (random seed steps, then one update per env step, batch 256, 256-unit MLPs, lr 3e-4,
+no evaluation) on visrep's own dm_control env for ``cartpole_swingup`` (1,000-step episodes, no
+action repeat), in this process, one after the other, at the same torch thread count:
+
+- ``visrep``: the preset ``dmc/cartpole_swingup-state-sac`` as shipped (the compiled functional
+  update, wide layers in bf16 where the CPU's bf16 is fast: ``agent.mlp_precision=auto``);
+- ``visrep_modules``: the same with ``agent.update_path=modules`` (the plain module path);
+- ``sb3``: stable-baselines3 SAC (``MlpPolicy``, net_arch 256-256, ``ent_coef='auto'``, ``train_freq=1``),
+  an optional extra (``pip install 'visrep[bench]'``); skipped with the reason when missing.
+
+Figures: steps/s over the whole run (``steps_per_s``; visrep's includes the one-off torch.compile,
+given as ``compile_s``) and over the steady part (``steady_steps_per_s``: from the end of the first
+episode after the seed steps to the end); ``ratio`` is the steady visrep / sb3 rate.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+PRESET = "dmc/cartpole_swingup-state-sac"
+EPISODE = 1000  # cartpole_swingup's episode length in env steps (action repeat 1)
+
+
+def _steady(marks: list[tuple[int, float]], start_step: int) -> float:
+    """Steps/s between the first mark at or after ``start_step`` and the last mark."""
+    marks = [m for m in marks if m[0] >= start_step]
+    if len(marks) < 2:
+        return float("nan")
+    (s0, t0), (s1, t1) = marks[0], marks[-1]
+    return (s1 - s0) / (t1 - t0)
+
+
+def bench_visrep(steps: int, seed_steps: int, seed: int, threads: int, overrides: tuple[str, ...] = ()) -> dict:
+    """The visrep off-policy loop on the state preset; episode-end times from a wrapped logger."""
+    from visrep import config
+    from visrep.train.off_policy import OffPolicyTrainer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = config.load(PRESET, [f"frames={steps}", f"seed_frames={seed_steps}", "eval_episodes=0",
+                                   "checkpoint_every_frames=0", "checkpoint_replay=false", "progress=false",
+                                   "tensorboard=false", f"torch_threads={threads}", f"seed={seed}",
+                                   f"runs_dir={tmp}", *overrides])
+        run_dir = Path(tmp) / "run"
+        run_dir.mkdir()
+        trainer = OffPolicyTrainer(cfg, run_dir)
+        marks: list[tuple[int, float]] = []
+        log = trainer.session.logger.log
+
+        def timed_log(kind, frame, row):
+            if kind == "train":
+                marks.append((int(frame), time.perf_counter()))
+            return log(kind, frame, row)
+
+        trainer.session.logger.log = timed_log
+        start = time.perf_counter()
+        trainer.run()
+        seconds = time.perf_counter() - start
+        fast = getattr(trainer.agent, "fast", None)
+        return {"steps_per_s": steps / seconds, "seconds": seconds,
+                "steady_steps_per_s": _steady(marks, seed_steps + EPISODE),
+                "update_path": fast.path if fast is not None else "modules",
+                "mlp_precision": fast.precision_name if fast is not None else "fp32",
+                "compile_s": round(fast.compile_seconds, 2) if fast is not None else 0.0}
+
+
+def bench_sb3(steps: int, seed_steps: int, seed: int, threads: int, flush_denormal: bool = False) -> dict[str, Any]:
+    """stable-baselines3 SAC with the preset's hyper-parameters on the same env build."""
+    try:
+        import stable_baselines3
+        from stable_baselines3 import SAC
+        from stable_baselines3.common.callbacks import BaseCallback
+    except ImportError:
+        return {"skipped": "stable-baselines3 not installed: pip install 'visrep[bench]'"}
+    from visrep import config
+    from visrep.train.builders import build_env
+
+    cfg = config.load(PRESET, [f"seed={seed}"])
+    env = build_env(cfg, seed)
+    torch.set_num_threads(threads)
+    torch.set_flush_denormal(flush_denormal)  # as stable-baselines3 runs by default: False
+    marks: list[tuple[int, float]] = []
+
+    class Marks(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % EPISODE == 0:
+                marks.append((self.num_timesteps, time.perf_counter()))
+            return True
+
+    model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000, learning_starts=seed_steps,
+                batch_size=256, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto",
+                policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, callback=Marks())
+    seconds = time.perf_counter() - start
+    env.close()
+    return {"steps_per_s": steps / seconds, "seconds": seconds,
+            "steady_steps_per_s": _steady(marks, seed_steps + EPISODE), "version": stable_baselines3.__version__,
+            "flush_denormal": flush_denormal}
+
+
+def run(steps: int = 6000, seed_steps: int = 1000, threads: int = 1, sb3: bool = True, modules: bool = True,
+        seed: int = 0, sb3_flush_denormal: bool = False) -> dict[str, Any]:
+    """All contenders, one after the other, as one JSON-ready dict."""
+    if steps < seed_steps + 3 * EPISODE:
+        raise ValueError(f"--steps {steps} must be at least --seed-steps + {3 * EPISODE} for a steady window")
+    result: dict[str, Any] = {"task": "dmc cartpole_swingup from states, action repeat 1", "steps": steps,
+                              "seed_steps": seed_steps, "torch_threads": threads, "torch": torch.__version__}
+    result["visrep"] = bench_visrep(steps, seed_steps, seed, threads)
+    if modules:
+        result["visrep_modules"] = bench_visrep(steps, seed_steps, seed, threads, ("agent.update_path=modules",
+                                                                                    "agent.mlp_precision=fp32"))
+        result["speedup_vs_modules"] = (result["visrep"]["steady_steps_per_s"]
+                                        / result["visrep_modules"]["steady_steps_per_s"])
+    result["sb3"] = bench_sb3(steps, seed_steps, seed, threads) if sb3 else {"skipped": "disabled"}
+    if sb3 and sb3_flush_denormal:  # the same SB3 with visrep's denormal setting, to separate the two gains
+        result["sb3_flush_denormal"] = bench_sb3(steps, seed_steps, seed, threads, flush_denormal=True)
+    if "steady_steps_per_s" in result["sb3"]:
+        result["ratio"] = result["visrep"]["steady_steps_per_s"] / result["sb3"]["steady_steps_per_s"]
+        result["ratio_including_compile"] = result["visrep"]["steps_per_s"] / result["sb3"]["steps_per_s"]
+    return result
