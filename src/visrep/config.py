@@ -52,6 +52,11 @@ class TrainConfig:
     init_from: str = ""  # run dir (or checkpoint file) to initialise weights from
     init_parts: str = "encoder,actor,critic"
     checkpoint_replay: bool = True  # store the replay buffer with each checkpoint (needed for exact resume)
+    # the divergence guard of value-based agents (train/divergence.py, docs/methods/divergence.md)
+    divergence_guard: bool = True
+    divergence_window: int = 20  # logged rows per half of the critic-loss trend
+    divergence_loss_factor: float = 10.0  # warn when the loss mean grows by more than this over a window
+    divergence_r_max: float = 0.0  # reward bound per agent step; 0: action_repeat (dmc), else the max |r| seen
 
     def __post_init__(self):
         for key in ("frames", "eval_every_frames", "update_every_steps", "updates_per_step", "keep_checkpoints"):
@@ -60,6 +65,12 @@ class TrainConfig:
         for key in ("seed_frames", "eval_episodes", "checkpoint_every_frames", "torch_threads"):
             if getattr(self, key) < 0:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 0")
+        if self.divergence_window < 1:
+            raise ValueError(f"divergence_window={self.divergence_window} must be >= 1 (rows per half of the trend)")
+        if not self.divergence_loss_factor > 1.0:  # nan fails too
+            raise ValueError(f"divergence_loss_factor={self.divergence_loss_factor} must be > 1 (a growth factor)")
+        if not 0.0 <= self.divergence_r_max < float("inf"):
+            raise ValueError(f"divergence_r_max={self.divergence_r_max} must be a finite number >= 0 (0: derive it)")
 
 
 NAMED_SECTIONS = ("env", "encoder", "agent", "objective")

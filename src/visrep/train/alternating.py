@@ -35,6 +35,7 @@ from visrep import checkpoint
 from visrep.config import Config
 from visrep.errors import CheckpointError, ConfigError
 from visrep.train.builders import build_parts, build_replay
+from visrep.train.divergence import DivergenceGuard
 from visrep.train.evaluate import episode_seed
 from visrep.train.session import Session, replay_step
 from visrep.utils import generator_state, set_generator_state
@@ -103,6 +104,7 @@ class AlternatingTrainer:
         self.rng = np.random.default_rng(cfg.seed)  # seed-phase actions and epoch orders
         self.order = np.zeros(0, np.int64)  # the current epoch's permutation of buffer indices
         self.sums: dict[str, list[float]] = defaultdict(lambda: [0.0, 0])  # running means of a stage / epoch
+        self.guard = DivergenceGuard.from_config(cfg, self.action_repeat)  # None: no Q to bound
 
     @property
     def counters(self) -> dict:
@@ -111,12 +113,16 @@ class AlternatingTrainer:
     def save(self) -> Path:
         extra = {"action_rng": generator_state(self.rng), "epoch_order": torch.from_numpy(self.order.copy()),
                  "stage_sums": {k: list(v) for k, v in self.sums.items()}}
+        if self.guard is not None:
+            extra["divergence_guard"] = self.guard.state_dict()
         return self.session.save(self.agent, extra, replay=self.replay)
 
     def _restore(self, state: dict) -> None:
         set_generator_state(self.rng, state["action_rng"])
         self.order = state["epoch_order"].numpy().astype(np.int64)
         self.sums.update({k: [float(v[0]), int(v[1])] for k, v in state["stage_sums"].items()})
+        if self.guard is not None and "divergence_guard" in state:
+            self.guard.load_state_dict(state["divergence_guard"])
         replay_file = checkpoint.replay_path(Path(state["path"]))
         if not replay_file.is_file():
             raise CheckpointError(f"{replay_file} is missing: the alternating paradigm cannot resume without its "
@@ -162,7 +168,9 @@ class AlternatingTrainer:
         if c["stage"] == REPRESENT:
             row.update(epochs=c["epoch"], updates=c["stage_updates"])
         elif c["stage"] == POLICY:
-            row.update(updates=c["stage_updates"], **self._means())
+            means = self._means()
+            guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
+            row.update(updates=c["stage_updates"], **means, **guard)
         s.logger.log("stages", c["frame"], row)
         c["stage"] = (c["stage"] + 1) % 3
         c["stage_updates"] = c["position"] = c["epoch"] = c["epoch_loss_count"] = 0
@@ -264,12 +272,15 @@ class AlternatingTrainer:
             obs, reward, done = replay_step(s, self.env, self.agent, self.replay, self.rng, obs, cfg.seed_frames,
                                             self.action_repeat)
             total, length = total + reward, length + 1
+            if self.guard is not None:
+                self.guard.observe_reward(reward)
             if self.alt.mode == "stepping":
                 self._stepping_updates(updates)
         c["episode"] += 1
+        means = {k: float(np.mean(v)) for k, v in updates.items()}
+        guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
         s.logger.log("train", c["frame"], {"episode": c["episode"], "cycle": c["cycle"], "episode_return": total,
-                                           "episode_length": length, "fps": s.fps(),
-                                           **{k: float(np.mean(v)) for k, v in updates.items()}})
+                                           "episode_length": length, "fps": s.fps(), **means, **guard})
 
     def _stepping_updates(self, updates: dict[str, list]) -> None:
         """Stepping decoupling: encoder by its objectives, then the policy on the frozen encoder, per step."""
