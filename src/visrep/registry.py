@@ -39,6 +39,7 @@ TABLES: dict[str, dict[str, tuple[Any, Any]]] = {
         "drqv2": ("visrep.agents.drqv2:DrQv2Config", "visrep.agents.drqv2:make_drqv2"),
         "dqn": ("visrep.agents.dqn:DQNConfig", "visrep.agents.dqn:make_dqn"),
         "aic": ("visrep.agents.aic:AICConfig", "visrep.agents.aic:make_aic"),
+        "aic_dqn": ("visrep.agents.aic_dqn:AICDQNConfig", "visrep.agents.aic_dqn:make_aic_dqn"),
         "ppo": ("visrep.agents.ppo:PPOConfig", "visrep.agents.ppo:make_ppo"),
         "bc": ("visrep.imitation.bc:BCConfig", "visrep.imitation.bc:make_bc"),
         "knn": ("visrep.imitation.knn:KNNConfig", "visrep.imitation.knn:make_knn"),
