@@ -4,7 +4,6 @@ dynamics heads, the double-Q target on f^m by hand, RNG-free greedy acting, chec
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 import os

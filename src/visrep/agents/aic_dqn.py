@@ -215,6 +215,7 @@ def make_aic_dqn(cfg: AICDQNConfig, encoder: nn.Module, obs_shape: tuple, action
     from visrep.objectives.topology import TopologyDistillation
 
     distillation = TopologyDistillation(encoder.repr_dim, cfg.distill_eps)
-    heads = DynamicsHeads(encoder.repr_dim, int(action_space.n), tuple(obs_shape), cfg.dynamics_hidden_dim)
-    return AICDQN(cfg, encoder, obs_shape, action_space, device, distillation, OneHotActions(heads, int(action_space.n)),
+    num_actions = int(action_space.n)
+    heads = DynamicsHeads(encoder.repr_dim, num_actions, tuple(obs_shape), cfg.dynamics_hidden_dim)
+    return AICDQN(cfg, encoder, obs_shape, action_space, device, distillation, OneHotActions(heads, num_actions),
                   precision, channels_last)
