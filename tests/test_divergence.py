@@ -161,7 +161,14 @@ class ToyDivergentAgent:
 
     def update(self, batch, step):
         self.updates += 1
-        return {"critic/q": 0.5 * self.cfg.growth ** self.updates, "critic/loss": 1.0}
+        # the loss creeps up by far less than any factor: only the Q bound fires
+        return {"critic/q": 0.5 * self.cfg.growth ** self.updates, "critic/loss": 1.0 + 0.01 * self.updates}
+
+    def representation_update(self, batch, step):  # the alternating paradigm's other stage
+        return {"representation/loss": 1.0 / (1.0 + self.updates)}
+
+    def set_encoder_trainable(self, trainable):
+        pass
 
     def parts(self):
         return {"critic": self.q}
@@ -198,14 +205,19 @@ def make_constant_reward(cfg, seed):
     return _Constant(make_fake(FakeConfig(from_pixels=False, frame_stack=1, episode_steps=cfg.episode_steps), seed))
 
 
-def test_a_run_whose_q_grows_geometrically_warns_once_naming_the_frame_and_the_bound(
-        tmp_path, registry_rows, monkeypatch, capsys):
+TOY_RUN = ["env.name=constant_reward", "encoder.name=identity", "agent.name=toy_divergent", "seed_frames=40",
+           "eval_episodes=0", "checkpoint_every_frames=0", "divergence_window=3", *FAST]
+
+
+@pytest.fixture
+def toy_rows(registry_rows, monkeypatch):
     registry.register("agent", "toy_divergent", ToyDivergentConfig, make_toy_divergent)
     registry.register("env", "constant_reward", ConstantRewardConfig, make_constant_reward)
     monkeypatch.setitem(divergence.VALUE_KEYS, "toy_divergent", ("critic/q", "critic/loss"))
-    args = ["env.name=constant_reward", "encoder.name=identity", "agent.name=toy_divergent", "frames=400",
-            "seed_frames=40", "eval_episodes=0", "checkpoint_every_frames=0", f"runs_dir={tmp_path}", *FAST]
-    assert main(["train", "debug", *args]) == 0
+
+
+def test_a_run_whose_q_grows_geometrically_warns_once_naming_the_frame_and_the_bound(tmp_path, toy_rows, capsys):
+    assert main(["train", "debug", *TOY_RUN, "frames=400", f"runs_dir={tmp_path}"]) == 0
     rows = train_rows(tmp_path)
     flags = [r["diagnostics/divergence"] for r in rows]
     assert flags[0] == ""  # the seed phase has no Q: no columns
@@ -227,3 +239,34 @@ def test_the_debug_run_has_the_columns_and_no_warning(tmp_path, capsys):
     assert all(0 <= abs(float(r["diagnostics/q_bound_ratio"])) < 1 for r in rows)
     assert math.isfinite(float(rows[-1]["diagnostics/critic_loss_growth"]))
     assert warnings(capsys.readouterr().err) == []
+
+
+def test_a_resumed_run_continues_the_guard_exactly(tmp_path, toy_rows, capsys):
+    """Stopped at frame 200 (after the onset at ~140), resumed to 400: the same columns, no second warning."""
+    from visrep import rundir
+    from visrep.train import off_policy
+
+    straight = config.load("debug", [*TOY_RUN, "frames=400", f"runs_dir={tmp_path / 'a'}"])
+    off_policy.run(straight, rundir.create_run_dir(straight))
+    half = config.load("debug", [*TOY_RUN, "frames=200", f"runs_dir={tmp_path / 'b'}"])
+    run_b = rundir.create_run_dir(half)
+    off_policy.run(half, run_b)
+    off_policy.run(config.from_dict({**half.to_dict(), "frames": 400}), run_b, resume=True)
+    assert len(warnings(capsys.readouterr().err)) == 2  # one per run: the straight one, the stopped one
+    def columns(runs_dir):
+        return [[r["frame"], *(r[k] for k in divergence.COLUMNS)] for r in train_rows(runs_dir)]
+    assert columns(tmp_path / "b") == columns(tmp_path / "a")
+
+
+@pytest.mark.parametrize("mode, kind", [("greedy", "stages"), ("stepping", "train")])
+def test_the_alternating_loop_logs_the_columns_where_its_policy_updates_log(tmp_path, toy_rows, capsys, mode, kind):
+    """Greedy: one stages.csv row per policy stage (60 updates: Q 9.3, then 174 > 50); stepping: train.csv."""
+    args = [*TOY_RUN, "paradigm=alternating", f"alternate.mode={mode}", "frames=180", "seed_frames=60",
+            "alternate.collect_frames=60", "alternate.policy_updates=60", "alternate.max_epochs=2",
+            f"runs_dir={tmp_path}"]
+    assert main(["train", "debug", *args]) == 0
+    (path,) = Path(tmp_path).rglob(f"{kind}.csv")
+    with path.open() as f:
+        flags = [r["diagnostics/divergence"] for r in csv.DictReader(f) if r.get("critic/q")]
+    assert flags[0] == "0" and flags[-1] == "1"
+    assert len(warnings(capsys.readouterr().err)) == 1

@@ -23,7 +23,7 @@ from collections import deque
 from typing import Any
 
 # Where each value-based agent reports its batch-mean Q and its critic loss (``update()``'s metrics:
-# agents/sac.py (SAC, DrQ, RAD, SVEA by options), drqv2.py, dqn.py (DQN, double-Q, n-step), aic.py).
+# agents/sac.py (SAC, DrQ, RAD, SVEA by options), drqv2.py, dqn.py (DQN, double-Q, n-step), aic.py, aic_dqn.py).
 # An agent not listed here (PPO, BC, kNN) has no Q to bound: the guard is off for it. A new value-based
 # agent adds its row here.
 VALUE_KEYS: dict[str, tuple[str, str]] = {
@@ -31,6 +31,7 @@ VALUE_KEYS: dict[str, tuple[str, str]] = {
     "drqv2": ("critic/q", "critic/loss"),
     "dqn": ("critic/q", "critic/loss"),
     "aic": ("critic/q", "critic/loss"),
+    "aic_dqn": ("critic/q", "critic/loss"),
 }
 
 LIKELY_CAUSES = ("critic / encoder tau too high (targets chase the online nets)", "learning rates too high",
