@@ -93,6 +93,17 @@ def test_representation_stage_trains_the_online_encoder_by_aic_objectives_not_th
         agent.representation_update(random_batch(), step=0)
 
 
+def test_representation_td_runs_the_dqn_td_step_inside_each_representation_step():
+    """Alg. 1 line 9 with ``representation_td``: AIC's representation update calls this agent's DQN
+    TD step (beta and Q move, the TD metrics are logged), not SAC's."""
+    _, _, agent = build(["agent.representation_td=true"])
+    agent.set_encoder_trainable(True)
+    q, adaptors = snapshot(agent.q), snapshot(agent.momentum.adaptors)
+    metrics = agent.representation_update(random_batch(), step=0)
+    assert {"critic/loss", "explore/epsilon", "representation/loss"} <= set(metrics)
+    assert moved(agent.q, q) and moved(agent.momentum.adaptors, adaptors) and agent.updates == 1
+
+
 # ---------------------------------------------------------------- one-hot actions in the dynamics heads
 def test_one_hot_actions_by_hand():
     expected = torch.tensor([[0.0, 0, 1, 0, 0], [1, 0, 0, 0, 0], [0, 0, 0, 0, 1]])
