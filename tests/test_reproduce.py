@@ -4,7 +4,7 @@ import pytest
 import yaml
 
 from visrep import cli
-from visrep.commands import reproduce
+from visrep.commands import reproduce, studies
 from visrep.errors import ConfigError
 
 
@@ -28,3 +28,111 @@ def test_dry_run_lists_the_sweep_and_its_cost_from_earlier_speeds(tmp_path, caps
     assert "will run: visrep sweep debug --seeds 1-3 agent.augment=shift,none" in err
     assert "debug: 6 trials, 9000 frames, ~0.03 h at 100 fps" in err  # 9000 / 100 / 3600 = 0.025 h
     assert not (tmp_path / "sw").exists()  # a dry run starts nothing
+
+
+# ---------------------------------------------------------------- staged items (expert -> pretrain -> sweeps)
+RESNET = ["encoder.name=resnet", "encoder.width=4", "encoder.feature_dim=0"]  # the fake pretrain presets' encoder
+
+
+def staged_item(cache, pretrain_extra: str = "") -> dict:
+    """expert demos -> two encoders on them -> BC over both encoders (a comma-joined output) + kNN."""
+    demos, cached = "imitate.dataset={expert}", f"imitate.cache_dir={cache}"
+    stages = [
+        studies.stage("expert", "expert", ["imitation/fake-expert-debug"]),
+        studies.stage("pretrain", "pretrain", ["imitation/pretrain-byol-fake-debug",
+                                               "imitation/pretrain-simclr-fake-debug"],
+                      ["pretrain.dataset={expert}" + pretrain_extra]),
+        studies.stage("bc", "sweep", ["imitation/fake-bc-debug"],
+                      [demos, "encoder.checkpoint={pretrain}", *RESNET, cached]),
+        studies.stage("knn", "sweep", ["imitation/fake-knn-debug"], [demos, cached]),
+    ]
+    return {"about": "fake-env staged test item", "report": ["--imitation-table"], "quick": {"stages": stages},
+            "paper": {"stages": stages}}
+
+
+def run_files(out):
+    return sorted(str(p) for p in out.rglob("config.yaml"))
+
+
+def test_placeholders_resolve_to_earlier_outputs_and_several_are_comma_joined():
+    outputs = {"expert": ["e"], "pretrain": ["a", "b", "c"], "stand": ["s"]}
+    assert reproduce.resolve(["imitate.dataset={expert}", "encoder.checkpoint={pretrain}", "frames=5",
+                              "init_from={stand}/seed{seed}", "pretrain.dataset={pretrain}/demos"], outputs) == [
+        "imitate.dataset=e", "encoder.checkpoint=a,b,c", "frames=5", "init_from=s/seed{seed}",
+        "pretrain.dataset=a/demos,b/demos,c/demos"]
+    with pytest.raises(ConfigError, match="names stage 'pretrian', which is not an earlier stage"):
+        reproduce.resolve(["encoder.checkpoint={pretrian}"], outputs)
+    with pytest.raises(ConfigError, match="two stages with several outputs"):
+        reproduce.resolve(["x={pretrain}-{pretrain2}"], {**outputs, "pretrain2": ["d", "e"]})
+
+
+def test_dry_run_lists_every_stage_with_placeholders_and_cost(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(reproduce.STUDIES, "test/staged", staged_item(tmp_path / "cache"))
+    out = tmp_path / "out"
+    assert cli.main(["reproduce", "test/staged", "--dry-run", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"will run: visrep expert imitation/fake-expert-debug runs_dir={out / 'expert'}" in err
+    for preset in ("byol", "simclr"):
+        assert (f"then:     visrep pretrain imitation/pretrain-{preset}-fake-debug pretrain.dataset=<output of stage "
+                f"expert> runs_dir={out / 'pretrain'}") in err
+    assert ("then:     visrep sweep imitation/fake-bc-debug --seeds 1 imitate.dataset=<output of stage expert> "
+            "encoder.checkpoint=<output of stage pretrain>") in err
+    assert "then:     visrep sweep imitation/fake-knn-debug --seeds 1" in err
+    assert f"then:     visrep report {out / 'bc'} {out / 'knn'} --out {out / 'report'} --imitation-table" in err
+    assert "imitation/pretrain-byol-fake-debug: pretraining, 2 epochs" in err
+    assert "imitation/fake-expert-debug: 1 trials, 300 frames" in err
+    assert "imitation/fake-bc-debug: 2 trials, 400 frames" in err  # one trial per pretrained encoder
+    assert "imitation/fake-knn-debug: 1 trials, evaluation only" in err
+    assert not out.exists()
+
+
+def test_imitation_table1_quick_plan_passes_bf16_to_bc_only():
+    spec, trials = reproduce.plan("imitation/table1", "quick")
+    by_preset = {}
+    for trial in trials:
+        by_preset.setdefault(trial["preset"], []).append(trial)
+    assert len(by_preset["imitation/cartpole_swingup-knn-quick"]) == 2 * 2 * 3 * 3  # metric x weighting x 3 SSL x seeds
+    assert len(by_preset["imitation/cartpole_swingup-bc-quick"]) == 3 * 3
+    assert all("precision=bf16" in t["overrides"] for t in by_preset["imitation/cartpole_swingup-abc-crop-quick"])
+    (expert,) = by_preset["imitation/cartpole_swingup-expert-quick"]
+    assert "precision=bf16" not in expert["overrides"]  # the state expert's compiled update refuses bf16
+
+
+def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeypatch, capsys):
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(reproduce.STUDIES, "test/staged", staged_item(tmp_path / "cache"))
+    out = tmp_path / "out"
+    assert cli.main(["reproduce", "test/staged", "--out", str(out)]) == 0
+    (expert,) = [p.parent.parent for p in (out / "expert").rglob("card.json")]
+    encoders = sorted(str(p.parent) for p in (out / "pretrain").rglob("pretrain.json"))
+    assert len(encoders) == 2
+    bc = json.loads((out / "bc" / "sweep.json").read_text())["trials"]
+    assert sorted(o for t in bc for o in t["overrides"] if o.startswith("encoder.checkpoint=")) == [
+        f"encoder.checkpoint={e}" for e in encoders]
+    assert all(f"imitate.dataset={expert}" in t["overrides"] and t["status"] == "finished" for t in bc)
+    table = (out / "report" / "imitation_table.md").read_text()
+    assert "BYOL" in table and "SIMCLR" in table
+    before = run_files(out)
+    capsys.readouterr()
+
+    assert cli.main(["reproduce", "test/staged", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert run_files(out) == before  # no stage ran again: no new run dir
+    assert json.loads((out / "bc" / "sweep.json").read_text())["trials"] == bc
+    assert err.count("skipped") == 5, err  # expert, two pretrainings, two sweeps
+
+
+def test_a_failed_stage_is_refused_in_one_line_on_the_rerun(tmp_path, monkeypatch, capsys):
+    item = staged_item(tmp_path / "cache", pretrain_extra="/nowhere")  # a dataset path that does not exist
+    item["quick"]["stages"] = item["quick"]["stages"][:2]
+    monkeypatch.setitem(reproduce.STUDIES, "test/staged", item)
+    out = tmp_path / "out"
+    assert cli.main(["reproduce", "test/staged", "--out", str(out)]) == 1
+    assert "stage 'pretrain' failed" in capsys.readouterr().err
+    before = run_files(out)
+    assert cli.main(["reproduce", "test/staged", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "stage 'pretrain' failed on an earlier run" in err[0] and "--retry-failed" in err[0], err
+    assert run_files(out) == before  # nothing ran: not the expert, not the failed stage

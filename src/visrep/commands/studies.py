@@ -1,0 +1,125 @@
+"""The study items ``visrep reproduce`` knows (docs/methods/report.md, "reproduce"): per item a description,
+the report flags, and per scale either one sweep (``presets``, ``seeds``, ``overrides``) or a list of
+``stages`` (``stage(...)`` below), whose overrides may name an earlier stage's output as ``{stage}``.
+"""
+
+from __future__ import annotations
+
+KINDS = ("expert", "collect", "pretrain", "sweep")
+
+_CURL_TASKS = ("cartpole_swingup", "reacher_easy", "walker_walk", "cheetah_run", "finger_spin", "ball_in_cup_catch")
+_VIZDOOM = ("dqn", "drq", "curl", "svea", "deepmdp")
+_SSL = ("byol", "simclr", "vicreg")
+_CARRACING_PRETRAIN = ("vae", "vae-frameskip", "infomax", "infomax-action")
+
+
+def stage(name: str, kind: str, presets: list[str], overrides: tuple[str, ...] | list[str] = (),
+          seeds: str = "1") -> dict:
+    """One stage: ``kind`` (``expert`` | ``collect`` | ``pretrain``: one run per preset, in
+    ``OUT/<name>/``; ``sweep``: presets x seeds x overrides into the sweep dir ``OUT/<name>/``).
+    ``seeds`` is a sweep's; the other kinds run each preset at its own seed."""
+    assert kind in KINDS, kind
+    return {"name": name, "kind": kind, "presets": list(presets), "overrides": list(overrides), "seeds": seeds}
+
+
+def imitation_table1(quick: bool) -> dict:
+    """The visual-imitation study's Table 1 on cartpole_swingup: expert demos, three SSL encoders on them,
+    then kNN (4 actors) and BC on each encoder, and ABC (crop, translate) end to end; 3 seeds."""
+    q = "-quick" if quick else ""
+    # BC / ABC honour bf16 + channels_last, the setting their quick presets were run at (docs/results.md);
+    # kNN trains nothing, and the state expert's compiled SAC update refuses precision=bf16
+    fast = ["precision=bf16", "channels_last=true"] if quick else []
+    demos = "imitate.dataset={expert}"
+    task = "imitation/cartpole_swingup"
+    return {"stages": [
+        stage("expert", "expert", [f"{task}-expert{q}"]),
+        stage("pretrain", "pretrain", [f"imitation/pretrain-{o}-cartpole_swingup{q}" for o in _SSL],
+              ["pretrain.dataset={expert}"]),
+        stage("knn", "sweep", [f"{task}-knn{q}"], [demos, "encoder.checkpoint={pretrain}", "agent.metric=l1,l2",
+                                                   "agent.weighting=soft,hard"], seeds="1-3"),
+        stage("bc", "sweep", [f"{task}-bc{q}"], [demos, "encoder.checkpoint={pretrain}", *fast], seeds="1-3"),
+        stage("abc", "sweep", [f"{task}-abc-crop{q}", f"{task}-abc-translate{q}"], [demos, *fast], seeds="1-3"),
+    ], "report_from": ["pretrain", "knn", "bc", "abc"]}
+
+
+def carracing_table(quick: bool) -> dict:
+    """The decoupling study's CarRacing table: random-policy frames, four pretrained encoders on them, then
+    PPO on raw pixels, a random CNN and each frozen pretrained encoder."""
+    q = "-quick" if quick else ""
+    # the CPU-scale budget of carracing/ppo-raw-quick, in bf16 as the CPU runs of docs/results.md
+    budget = (["frames=64000", "eval_every_frames=16000", "eval_episodes=2", "checkpoint_every_frames=0",
+               "env.no_progress_steps=20", "agent.rollout_steps=1000", "precision=bf16"] if quick else [])
+    seeds = "1-2" if quick else "1-6"
+    stages = [stage("collect", "collect", ["carracing/collect-random"])]
+    stages += [stage(f"pretrain-{o}", "pretrain", [f"carracing/pretrain-{o}{q}"],
+                     ["pretrain.dataset={collect}", *(["precision=bf16"] if quick else [])])
+               for o in _CARRACING_PRETRAIN]
+    stages.append(stage("ppo", "sweep", ["carracing/ppo-raw", "carracing/ppo-random-cnn"], budget, seeds))
+    stages += [stage(f"ppo-{o}", "sweep", [f"carracing/ppo-{o}"], [f"encoder.checkpoint={{pretrain-{o}}}", *budget],
+                     seeds) for o in _CARRACING_PRETRAIN]
+    return {"stages": stages, "report": ["--best-agent", "5" if quick else "100"],
+            "report_from": ["ppo", *(f"ppo-{o}" for o in _CARRACING_PRETRAIN)]}
+
+
+def transfer_walker(quick: bool) -> dict:
+    """The task-adaptation study on walker with pixel SAC+AE: stand / walk / run from scratch, then walk and
+    run initialised from stand, and run from walk (``init_from`` of the same seed)."""
+    q = "-quick" if quick else ""
+    seeds = "1-3" if quick else "1-5"
+    pre = "transfer/walker"
+
+    def scratch(task: str) -> dict:
+        return stage(task, "sweep", [f"{pre}_{task}-sacae{q}"], seeds=seeds)
+
+    def adapted(task: str, source: str) -> dict:  # {seed} is init_from's own: the trial's seed
+        return stage(f"{task}-from-{source}", "sweep", [f"{pre}_{task}-sacae-from-{source}{q}"],
+                     [f"init_from={{{source}}}/seed{{seed}}"], seeds)
+
+    return {"stages": [scratch("stand"), scratch("walk"), scratch("run"), adapted("walk", "stand"),
+                       adapted("run", "stand"), adapted("run", "walk")]}
+
+
+# item -> description, report flags, and per scale: presets, seeds, overrides (one sweep) or stages
+STUDIES: dict[str, dict] = {
+    "debug/augment": {
+        "about": "SAC with vs without the DrQ shift on the fake env (the recorded tiny sweep)",
+        "report": ["--stats"],
+        "quick": {"presets": ["debug"], "seeds": "1-3", "overrides": ["agent.augment=shift,none"]},
+        "paper": {"presets": ["debug"], "seeds": "1-10", "overrides": ["agent.augment=shift,none", "frames=20000"]},
+    },
+    "dmc/curl-table1": {
+        "about": "pixel SAC vs DrQ on the six DMC tasks of CURL Table 1, normalised by scales.yaml",
+        "report": ["--stats"],
+        "quick": {"presets": [f"dmc/{t}-{m}" for t in ("cartpole_swingup", "walker_walk") for m in ("sac", "drq")],
+                  "seeds": "1-3", "overrides": ["frames=20000", "eval_every_frames=5000", "env.render=fast"]},
+        "paper": {"presets": [f"dmc/{t}-{m}" for t in _CURL_TASKS for m in ("sac", "drq")], "seeds": "1-10",
+                  "overrides": []},
+    },
+    "vizdoom/table1": {
+        "about": "AIC study Table 1 baselines on the VizDoom medikit task (DQN, DrQ, CURL, SVEA, DeepMDP)",
+        "report": ["--stats"],
+        "quick": {"presets": [f"vizdoom/medikit-{m}-quick" for m in _VIZDOOM], "seeds": "1-3", "overrides": []},
+        "paper": {"presets": [f"vizdoom/medikit-{m}" for m in _VIZDOOM], "seeds": "1-5", "overrides": []},
+    },
+    "imitation/table1": {
+        "about": "visual-imitation study Table 1 on cartpole_swingup: expert, BYOL / SimCLR / VICReg pretraining, "
+                 "kNN and BC on each encoder, ABC crop / translate",
+        "report": ["--imitation-table"],
+        "quick": imitation_table1(quick=True),
+        "paper": imitation_table1(quick=False),
+    },
+    "carracing/table": {
+        "about": "decoupling study's CarRacing table: random-policy frames, VAE / VAE-Frameskip / InfoMax / "
+                 "InfoMax-Action pretraining, PPO on raw pixels, a random CNN and each frozen encoder",
+        "report": ["--best-agent", "100"],
+        "quick": carracing_table(quick=True),
+        "paper": carracing_table(quick=False),
+    },
+    "transfer/walker-sacae": {
+        "about": "task-adaptation study on walker (pixel SAC+AE): stand / walk / run from scratch, walk and run "
+                 "from stand, run from walk (init_from the same seed)",
+        "report": ["--stats"],
+        "quick": transfer_walker(quick=True),
+        "paper": transfer_walker(quick=False),
+    },
+}
