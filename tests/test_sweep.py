@@ -108,6 +108,11 @@ def test_local_scheduler_records_each_exit_and_never_runs_more_than_its_workers(
 def test_a_still_running_worker_of_an_earlier_sweep_is_recognised_by_pid_and_command(tmp_path):
     worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "visrep.sweep"])
     try:
+        # Popen returns once the child is in execve; under load the kernel may publish the new argv a little
+        # later (an empty /proc/PID/cmdline), so wait for it as a real sweep's minutes-old worker has it
+        deadline = time.monotonic() + 10
+        while not Path(f"/proc/{worker.pid}/cmdline").read_bytes() and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert sweep.live_worker({"status": "running", "pid": worker.pid})
         assert not sweep.live_worker({"status": "interrupted", "pid": worker.pid})
         assert not sweep.live_worker({"status": "running", "pid": os.getpid()})  # a reused pid: another program

@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.utils._pytree import tree_flatten, tree_unflatten
 
-from visrep.agents.networks import squashed_gaussian_log_prob
+from visrep.ops import squashed_gaussian_log_prob
 
 WIDE = 64  # a layer with both sides at least this wide runs in bf16 under mlp_precision bf16
 UPDATE_PATHS = ("modules", "functional", "compiled")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Iterator
 
 import torch
 from torch import Tensor, nn
 
 from visrep.encoders.base import orthogonal_init_
+from visrep.ops import squashed_gaussian_log_prob  # noqa: F401 - re-exported (the one tanh-Gaussian log-prob)
 
 
 @contextlib.contextmanager
@@ -79,17 +79,6 @@ class SquashedGaussianActor(nn.Module):
         action = torch.tanh(pre_tanh)
         log_prob = squashed_gaussian_log_prob(noise, log_std, pre_tanh)
         return action, log_prob, torch.tanh(mu)
-
-
-def squashed_gaussian_log_prob(noise: Tensor, log_std: Tensor, pre_tanh: Tensor) -> Tensor:
-    """log N(u; mu, std) - sum log(1 - tanh(u)^2), summed over action dims -> (B, 1).
-
-    ``noise`` is (u - mu) / std. The tanh correction uses the stable form
-    log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)).
-    """
-    gaussian = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
-    correction = (2 * (math.log(2) - pre_tanh - nn.functional.softplus(-2 * pre_tanh))).sum(-1, keepdim=True)
-    return gaussian - correction
 
 
 def adam(params, lr: float, betas: tuple[float, float] = (0.9, 0.999), weight_decay: float = 0.0):
