@@ -21,7 +21,7 @@ from torch import Tensor, nn
 
 from visrep import accel
 from visrep.agents.aic import AIC, AICConfig
-from visrep.agents.dqn import DQNConfig, QHead, dqn_target, epsilon_at
+from visrep.agents.dqn import DQNConfig, QHead, dqn_target, epsilon_at, explore
 from visrep.agents.networks import adam
 from visrep.agents.sac import optimizer_params
 from visrep.agents.targets import soft_update_
@@ -137,10 +137,9 @@ class AICDQN:
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         """Epsilon-greedy on Q(f^m(obs), .): the policy the TD loss trains."""
-        eps = self.cfg.eval_eps if eval_mode else epsilon_at(self.cfg, step)
-        # eps == 0 draws nothing: a greedy evaluation leaves every RNG where it was
-        if eps > 0 and torch.rand(()).item() < eps:
-            return np.asarray(torch.randint(self.num_actions, ()).item(), dtype=np.int64)
+        random_action = explore(self.cfg.eval_eps if eval_mode else epsilon_at(self.cfg, step), self.num_actions)
+        if random_action is not None:
+            return random_action
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
         q = self._q_values(self.q, self._encode(self.momentum, obs_t))
         return np.asarray(q.argmax(dim=1)[0].item(), dtype=np.int64)

@@ -76,6 +76,14 @@ def epsilon_at(cfg: DQNConfig, step: int) -> float:
     return (1.0 - mix) * cfg.eps_init + mix * cfg.eps_final
 
 
+def explore(eps: float, num_actions: int) -> np.ndarray | None:
+    """With probability ``eps`` a uniform random action (int64 scalar), else None (act greedily). ``eps`` 0
+    draws nothing: a greedy evaluation leaves every RNG where it was. Shared by DQN and AIC on DQN."""
+    if eps > 0 and torch.rand(()).item() < eps:
+        return np.asarray(torch.randint(num_actions, ()).item(), dtype=np.int64)
+    return None
+
+
 def dqn_target(reward: Tensor, discount: Tensor, next_q_target: Tensor, next_q_online: Tensor | None = None) -> Tensor:
     """r + discount * Q_target(s', a*): a* = argmax Q_target (DQN) or argmax Q_online (double Q).
 
@@ -138,10 +146,9 @@ class DQN:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
-        eps = self.cfg.eval_eps if eval_mode else epsilon_at(self.cfg, step)
-        # eps == 0 draws nothing: a greedy evaluation leaves every RNG where it was
-        if eps > 0 and torch.rand(()).item() < eps:
-            return np.asarray(torch.randint(self.num_actions, ()).item(), dtype=np.int64)
+        random_action = explore(self.cfg.eval_eps if eval_mode else epsilon_at(self.cfg, step), self.num_actions)
+        if random_action is not None:
+            return random_action
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
         with evaluating(self.encoder, self.q):
             _, q = self._q_values(self.encoder, self.q, obs_t)
