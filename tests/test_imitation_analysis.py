@@ -201,3 +201,21 @@ def test_visrep_analyze_on_a_tiny_fake_bc_run_writes_the_figures_and_the_probe(t
     summary = json.loads((out / "analysis.json").read_text())
     assert summary["episode_steps"] == 20 and summary["probe"]["r2"] == probe["r2"]
     assert 0 < summary["top1_mass_mean"] < summary["top5_mass_mean"] < summary["top10_mass_mean"] <= 1
+
+
+def test_run_labels_of_long_sweep_trials_fit_a_file_name_and_stay_distinct(tmp_path):
+    from visrep.commands.analyze import MAX_LABEL, run_label
+
+    name = "imitation-knn-quick-encoder.checkpoint=" + "runs_s7_pretrain-vicreg-quick_seed1_20261214-233802" * 3
+    labels = []
+    for seed in (1, 2):
+        run_dir = tmp_path / "sweep" / name / f"seed{seed}"  # a sweep trial: SWEEP/<trial name>/seed<N>
+        run_dir.mkdir(parents=True)
+        (run_dir / "config.yaml").write_text(f"run_name: {name}\n")
+        labels.append(run_label(run_dir))
+        (tmp_path / labels[-1]).mkdir()  # the file system takes it
+    assert all(len(label) <= MAX_LABEL for label in labels) and labels[0] != labels[1]
+    assert labels[0].endswith("seed1") and labels[1].endswith("seed2")
+    short = tmp_path / "runs" / "bc" / "seed1" / "20261215-000000"
+    short.mkdir(parents=True)
+    assert run_label(short) == "bc-seed1-20261215-000000"  # a plain run dir: name, seed, stamp, unchanged

@@ -45,11 +45,22 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
+MAX_LABEL = 150
+
+
 def run_label(run_dir: Path) -> str:
     from visrep.analysis.curves import experiment_name
 
     run_dir = Path(run_dir).resolve()
-    return f"{experiment_name(run_dir)}-{run_dir.parent.name}-{run_dir.name}"
+    # a sweep trial (SWEEP/<name>/seed<N>) would repeat its name
+    parts = dict.fromkeys([experiment_name(run_dir), run_dir.parent.name, run_dir.name])
+    label = "-".join(parts)
+    if len(label) > MAX_LABEL:  # a folder name must fit the file system (255 bytes): keep the ends, hash the rest
+        import hashlib
+
+        digest = hashlib.sha1(label.encode()).hexdigest()[:8]
+        label = f"{label[:60]}~{digest}~{label[-(MAX_LABEL - 70):]}"
+    return label
 
 
 def analyze_run(run_dir: Path, out: Path, expert_episodes: int = 5, tsne: bool = True) -> dict:
