@@ -1,9 +1,10 @@
 """State SAC, visrep vs Stable-Baselines3, on the same DMC task, budget and thread count (issue 19).
 
-``visrep bench sac-state [--steps 6000] [--seed-steps 1000] [--json]``. Each contender runs the whole
-training loop (random seed steps, then one update per env step, batch 256, 256-unit MLPs, lr 3e-4,
-no evaluation) on visrep's own dm_control env for ``cartpole_swingup`` (1,000-step episodes, no
-action repeat), in this process, one after the other, at the same torch thread count:
+``visrep bench sac-state [--steps 6000] [--seed-steps 1000] [--preset PRESET] [--json]``. Each contender
+runs the whole training loop (random seed steps, then one update per env step, batch 256, 256-unit MLPs,
+lr 3e-4, no evaluation) on visrep's own dm_control env of the preset (default ``cartpole_swingup``;
+``--preset dmc/walker_walk-state-sac`` for walker; 1,000-step episodes, no action repeat), in this
+process, one after the other, at the same torch thread count:
 
 - ``visrep``: the preset ``dmc/cartpole_swingup-state-sac`` as shipped (the compiled functional
   update, wide layers in bf16 where the CPU's bf16 is fast: ``agent.mlp_precision=auto``);
@@ -38,13 +39,14 @@ def _steady(marks: list[tuple[int, float]], start_step: int) -> float:
     return (s1 - s0) / (t1 - t0)
 
 
-def bench_visrep(steps: int, seed_steps: int, seed: int, threads: int, overrides: tuple[str, ...] = ()) -> dict:
+def bench_visrep(steps: int, seed_steps: int, seed: int, threads: int, overrides: tuple[str, ...] = (),
+                 preset: str = PRESET) -> dict:
     """The visrep off-policy loop on the state preset; episode-end times from a wrapped logger."""
     from visrep import config
     from visrep.train.off_policy import OffPolicyTrainer
 
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = config.load(PRESET, [f"frames={steps}", f"seed_frames={seed_steps}", "eval_episodes=0",
+        cfg = config.load(preset, [f"frames={steps}", f"seed_frames={seed_steps}", "eval_episodes=0",
                                    "checkpoint_every_frames=0", "checkpoint_replay=false", "progress=false",
                                    "tensorboard=false", f"torch_threads={threads}", f"seed={seed}",
                                    f"runs_dir={tmp}", *overrides])
@@ -71,7 +73,8 @@ def bench_visrep(steps: int, seed_steps: int, seed: int, threads: int, overrides
                 "compile_s": round(fast.compile_seconds, 2) if fast is not None else 0.0}
 
 
-def bench_sb3(steps: int, seed_steps: int, seed: int, threads: int, flush_denormal: bool = False) -> dict[str, Any]:
+def bench_sb3(steps: int, seed_steps: int, seed: int, threads: int, flush_denormal: bool = False,
+              preset: str = PRESET) -> dict[str, Any]:
     """stable-baselines3 SAC with the preset's hyper-parameters on the same env build."""
     try:
         import stable_baselines3
@@ -82,7 +85,7 @@ def bench_sb3(steps: int, seed_steps: int, seed: int, threads: int, flush_denorm
     from visrep import config
     from visrep.train.builders import build_env
 
-    cfg = config.load(PRESET, [f"seed={seed}"])
+    cfg = config.load(preset, [f"seed={seed}"])
     env = build_env(cfg, seed)
     torch.set_num_threads(threads)
     torch.set_flush_denormal(flush_denormal)  # as stable-baselines3 runs by default: False
@@ -107,21 +110,22 @@ def bench_sb3(steps: int, seed_steps: int, seed: int, threads: int, flush_denorm
 
 
 def run(steps: int = 6000, seed_steps: int = 1000, threads: int = 1, sb3: bool = True, modules: bool = True,
-        seed: int = 0, sb3_flush_denormal: bool = False) -> dict[str, Any]:
-    """All contenders, one after the other, as one JSON-ready dict."""
+        seed: int = 0, sb3_flush_denormal: bool = False, preset: str = PRESET) -> dict[str, Any]:
+    """All contenders, one after the other, as one JSON-ready dict. ``preset``: a state-SAC preset with
+    1,000-step episodes at action repeat 1 (``dmc/<task>-state-sac``)."""
     if steps < seed_steps + 3 * EPISODE:
         raise ValueError(f"--steps {steps} must be at least --seed-steps + {3 * EPISODE} for a steady window")
-    result: dict[str, Any] = {"task": "dmc cartpole_swingup from states, action repeat 1", "steps": steps,
+    result: dict[str, Any] = {"preset": preset, "steps": steps,
                               "seed_steps": seed_steps, "torch_threads": threads, "torch": torch.__version__}
-    result["visrep"] = bench_visrep(steps, seed_steps, seed, threads)
+    result["visrep"] = bench_visrep(steps, seed_steps, seed, threads, preset=preset)
     if modules:
         result["visrep_modules"] = bench_visrep(steps, seed_steps, seed, threads, ("agent.update_path=modules",
-                                                                                    "agent.mlp_precision=fp32"))
+                                                                                    "agent.mlp_precision=fp32"), preset)
         result["speedup_vs_modules"] = (result["visrep"]["steady_steps_per_s"]
                                         / result["visrep_modules"]["steady_steps_per_s"])
-    result["sb3"] = bench_sb3(steps, seed_steps, seed, threads) if sb3 else {"skipped": "disabled"}
+    result["sb3"] = bench_sb3(steps, seed_steps, seed, threads, preset=preset) if sb3 else {"skipped": "disabled"}
     if sb3 and sb3_flush_denormal:  # the same SB3 with visrep's denormal setting, to separate the two gains
-        result["sb3_flush_denormal"] = bench_sb3(steps, seed_steps, seed, threads, flush_denormal=True)
+        result["sb3_flush_denormal"] = bench_sb3(steps, seed_steps, seed, threads, True, preset)
     if "steady_steps_per_s" in result["sb3"]:
         result["ratio"] = result["visrep"]["steady_steps_per_s"] / result["sb3"]["steady_steps_per_s"]
         result["ratio_including_compile"] = result["visrep"]["steps_per_s"] / result["sb3"]["steps_per_s"]

@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed-steps", type=int, default=1000, help="sac-state: random steps before the updates")
     parser.add_argument("--threads", type=int, default=1, help="sac-state: torch threads of every contender")
     parser.add_argument("--no-modules", action="store_true", help="sac-state: skip visrep's module-path baseline")
+    parser.add_argument("--preset", default="dmc/cartpole_swingup-state-sac",
+                        help="sac-state: the state-SAC preset timed (1,000-step episodes, action repeat 1)")
     parser.add_argument("--sb3-flush-denormal", action="store_true",
                         help="sac-state: also time stable-baselines3 with denormals flushed (separates that gain)")
     parser.add_argument("--no-sb3", action="store_true", help="ppo: skip stable-baselines3")
@@ -42,7 +44,8 @@ def main(args: argparse.Namespace) -> int:
     elif args.which == "sac-state":  # visrep vs stable-baselines3 state SAC, whole loops: minutes
         result = registry.resolve(BENCHES["sac-state"])(args.steps or 6000, args.seed_steps, args.threads,
                                                         not args.no_sb3, not args.no_modules,
-                                                        sb3_flush_denormal=args.sb3_flush_denormal)
+                                                        sb3_flush_denormal=args.sb3_flush_denormal,
+                                                        preset=args.preset)
     else:
         result = registry.resolve(BENCHES[args.which])(args.steps or 512, 0, not args.no_sb3)
     if args.json:
