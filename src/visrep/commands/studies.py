@@ -10,6 +10,7 @@ KINDS = ("expert", "collect", "pretrain", "sweep")
 _CURL_TASKS = ("cartpole_swingup", "reacher_easy", "walker_walk", "cheetah_run", "finger_spin", "ball_in_cup_catch")
 _VIZDOOM = ("dqn", "drq", "curl", "svea", "deepmdp")
 _SSL = ("byol", "simclr", "vicreg")
+_AIC_FIG6 = ("aic", "aic-no-trans", "sac-aux", "deepmdp", "dbc")
 _CARRACING_PRETRAIN = ("vae", "vae-frameskip", "infomax", "infomax-action")
 
 
@@ -100,6 +101,34 @@ STUDIES: dict[str, dict] = {
         "report": ["--stats"],
         "quick": {"presets": [f"vizdoom/medikit-{m}-quick" for m in _VIZDOOM], "seeds": "1-3", "overrides": []},
         "paper": {"presets": [f"vizdoom/medikit-{m}" for m in _VIZDOOM], "seeds": "1-5", "overrides": []},
+    },
+    # the AIC study's figures on the driving task that runs here (highway-env; its CARLA runs need a
+    # server: aic/carla-aic) and, for the baselines without a highway preset, on DMC cartpole_swingup
+    "aic/fig6": {
+        "about": "AIC study Fig. 6 (ablations and representation baselines) on cartpole_swingup from pixels: AIC, "
+                 "AIC w/o L_trans, SAC + auxiliary, DeepMDP, DBC",
+        "report": ["--stats"],
+        "quick": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in _AIC_FIG6], "seeds": "1-3",
+                  "overrides": []},
+        # no paper-scale cartpole AIC presets: the quick ones at the baselines' paper budget (500k frames)
+        "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in _AIC_FIG6], "seeds": "1-5",
+                  "overrides": ["frames=500000", "eval_every_frames=10000"]},
+    },
+    "aic/fig7": {
+        "about": "AIC study Fig. 7 (decoupling strategies) on highway-env: greedy bootstrapping (AIC) vs stepping "
+                 "decoupling, Conv-4",
+        "report": ["--stats"],
+        "quick": {"presets": ["aic/highway-aic-quick", "aic/highway-stepping-quick"], "seeds": "1-3", "overrides": []},
+        "paper": {"presets": ["aic/highway-aic", "aic/highway-stepping"], "seeds": "1-5", "overrides": []},
+    },
+    "aic/fig8": {
+        "about": "AIC study Fig. 8 (heavy encoders) on highway-env: AIC and stepping decoupling with Conv-4 and "
+                 "ResNet-18",
+        "report": ["--stats"],
+        "quick": {"presets": [f"aic/highway-{m}{e}-quick" for m in ("aic", "stepping") for e in ("", "-resnet18")],
+                  "seeds": "1-3", "overrides": []},
+        "paper": {"presets": [f"aic/highway-{m}{e}" for m in ("aic", "stepping") for e in ("", "-resnet18")],
+                  "seeds": "1-5", "overrides": []},
     },
     "imitation/table1": {
         "about": "visual-imitation study Table 1 on cartpole_swingup: expert, BYOL / SimCLR / VICReg pretraining, "
