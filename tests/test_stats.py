@@ -133,3 +133,24 @@ def test_report_stats_writes_tables_and_figures_with_external_rows(tmp_path, cap
     assert pairs[("drqv2/conv", "sac-shift/conv")] == pytest.approx(8.5 / 9)  # 0.6 vs 0.6 is the one tie: half a win
     printed = capsys.readouterr().out
     assert "normalised score" in printed and "theirs" in printed
+
+
+def test_a_sweeps_grid_points_of_one_method_stay_apart_in_the_statistics(tmp_path):
+    """Two grid points read the same method (``knn/resnet``); the rows must not pool their seeds."""
+    import yaml
+
+    runs = []
+    for point, value in (("grid-metric=l1", 1.0), ("grid-metric=l2", 3.0)):
+        for seed in (1, 2):
+            run = fake_run(tmp_path / point, "knn", seed, [0.0, value + seed / 10])
+            cfg = yaml.safe_load((run / "config.yaml").read_text())
+            (run / "config.yaml").write_text(yaml.safe_dump({**cfg, "run_name": point}))
+            runs.append(run)
+    rows = results.read_runs(runs)
+    methods = sorted({r["method"] for r in rows})
+    assert methods == ["knn-shift/conv · l1", "knn-shift/conv · l2"]  # the common prefix cut
+    finals = {(r["method"], r["seed"]): r["return"] for r in rows if r["frame"] == 100}
+    assert finals == {("knn-shift/conv · l1", 1): 1.1, ("knn-shift/conv · l1", 2): 1.2,
+                      ("knn-shift/conv · l2", 1): 3.1, ("knn-shift/conv · l2", 2): 3.2}
+    one = results.read_runs(runs[:2])  # one experiment only: the method is left as it was
+    assert {r["method"] for r in one} == {"knn-shift/conv"}

@@ -60,6 +60,7 @@ def run_rows(run_dir: Path, metric: str = "return_mean") -> list[dict[str, Any]]
     columns (``return_std``, ``length_mean``, a paradigm's extras) are kept under their names."""
     import yaml
 
+    from visrep.analysis.curves import experiment_name
     from visrep.log import read_csv
 
     cfg = yaml.safe_load((Path(run_dir) / "config.yaml").read_text()) or {}
@@ -67,16 +68,38 @@ def run_rows(run_dir: Path, metric: str = "return_mean") -> list[dict[str, Any]]
     frames = np.array([float(r["frame"]) for r in evals])
     hours = hours_at(run_dir, frames)
     method, task, seed = method_name(cfg), task_name(cfg), int(cfg.get("seed", 0))
+    experiment = experiment_name(Path(run_dir))  # the curves' grouping: run_name, else the run's folder
     rows = []
     for row, hour in zip(evals, hours):
         extras = {k: _number(v) for k, v in row.items() if k not in _EVAL_CORE and k != metric}
         rows.append({"method": method, "task": task, "seed": seed, "frame": int(float(row["frame"])),
-                     "hour": float(hour), "return": float(row[metric]), **extras, "source": str(run_dir)})
+                     "hour": float(hour), "return": float(row[metric]), **extras, "source": str(run_dir),
+                     "experiment": experiment})
     return rows
 
 
 def read_runs(runs: list[Path], metric: str = "return_mean") -> list[dict[str, Any]]:
-    return [row for run in runs for row in run_rows(run, metric)]
+    """Every run's rows (``run_rows``), with methods that would merge distinct experiments told apart."""
+    return disambiguate([row for run in runs for row in run_rows(run, metric)])
+
+
+def disambiguate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Where runs of one ``method`` and task come from different experiments (a sweep's grid points: kNN
+    with L1 and with L2, BC on three encoders all read ``bc/resnet``), the method becomes ``method ·
+    <experiment>`` with the experiments' common prefix cut, so statistics never pool (or drop) them.
+    Rows without an ``experiment`` (external CSVs) keep their method."""
+    from collections import defaultdict
+
+    experiments: dict[tuple[str, str], set[str]] = defaultdict(set)
+    for row in rows:
+        if row.get("experiment"):
+            experiments[(row["method"], row["task"])].add(row["experiment"])
+    cut = {key: _token_prefix(names) for key, names in experiments.items() if len(names) > 1}
+    for row in rows:
+        key = (row["method"], row["task"])
+        if key in cut:
+            row["method"] = f"{row['method']} · {row['experiment'][cut[key]:] or row['experiment']}"
+    return rows
 
 
 def read_external(path: Path) -> list[dict[str, Any]]:
@@ -127,6 +150,14 @@ def curves(rows: list[dict[str, Any]]) -> dict[str, dict]:
                        "std": values.std(0), "seeds": len(series), "final_mean": float(finals.mean()),
                        "final_std": float(finals.std()), "final_frames": [int(s[-1][0]) for s in series]}
     return groups
+
+
+def _token_prefix(names: set[str]) -> int:
+    """The length of the names' common prefix, cut back to its last separator (``l1`` / ``l2`` stay whole)."""
+    import os
+
+    prefix = os.path.commonprefix(sorted(names))
+    return max((prefix.rfind(sep) + 1 for sep in "-_=/.,"), default=0)
 
 
 def _number(value: Any) -> Any:
