@@ -3,6 +3,8 @@ import os
 import pytest
 import torch
 
+from visrep import registry
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 torch.set_num_threads(2)
 
@@ -21,3 +23,13 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def registry_rows():
+    """Registry tables restored after the test, whatever it registered."""
+    saved = [(t, dict(t)) for t in (registry.PARADIGMS, registry.SECTIONS, *registry.TABLES.values())]
+    yield
+    for table, rows_before in saved:
+        table.clear()
+        table.update(rows_before)

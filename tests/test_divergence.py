@@ -24,16 +24,6 @@ from visrep.train.divergence import DivergenceGuard, loss_growth, q_bound
 FAST = ["progress=false", "tensorboard=false"]
 
 
-@pytest.fixture
-def registry_rows():
-    """Registry tables restored after the test, whatever it registered."""
-    saved = [(t, dict(t)) for t in (registry.PARADIGMS, registry.SECTIONS, *registry.TABLES.values())]
-    yield
-    for table, rows_before in saved:
-        table.clear()
-        table.update(rows_before)
-
-
 def train_rows(runs_dir: Path) -> list[dict[str, str]]:
     (path,) = Path(runs_dir).rglob("train.csv")
     with path.open() as f:

@@ -26,16 +26,6 @@ from visrep.train import off_policy, on_policy
 FAST = ["progress=false", "tensorboard=false"]
 
 
-@pytest.fixture
-def registry_rows():
-    """Registry tables restored after the test, whatever it registered."""
-    saved = [(t, dict(t)) for t in (registry.PARADIGMS, registry.SECTIONS, *registry.TABLES.values())]
-    yield
-    for table, rows_before in saved:
-        table.clear()
-        table.update(rows_before)
-
-
 def rows(run_dir: Path, kind: str = "eval") -> list[dict[str, str]]:
     path = Path(run_dir) / f"{kind}.csv"
     with path.open() as f:
