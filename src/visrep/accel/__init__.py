@@ -19,8 +19,9 @@ from __future__ import annotations
 from visrep.accel.fused import conv_relu_stack
 from visrep.accel.inputs import InputPath, row_chunks
 from visrep.accel.maps import MapLinear, takes_maps, trunk_output
+from visrep.accel.mlp_update import bf16_speedup
 from visrep.accel.native import status
 from visrep.accel.optim import adam_step
 
-__all__ = ["InputPath", "MapLinear", "adam_step", "conv_relu_stack", "row_chunks", "status", "takes_maps",
-           "trunk_output"]
+__all__ = ["InputPath", "MapLinear", "adam_step", "bf16_speedup", "conv_relu_stack", "row_chunks", "status",
+           "takes_maps", "trunk_output"]

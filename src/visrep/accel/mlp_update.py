@@ -135,9 +135,10 @@ def actor_alpha_grads(spec: Spec, actor: Layers, critic: tuple[Layers, Layers], 
 
 
 @functools.lru_cache(maxsize=8)
-def bf16_is_fast(device_type: str = "cpu", n: int = 256) -> bool:
-    """Whether an n x n bf16 matmul runs at least 1.5x as fast as fp32 here (AMX / AVX-512 BF16 on a
-    CPU; any recent GPU). Probed once per process, best of a few repeats."""
+def bf16_speedup(device_type: str = "cpu", n: int = 256) -> float:
+    """fp32 time / bf16 time of an n x n matmul on this device, best of 5 rounds of 10 (probed once per
+    process and size). > 1.5 means fast bf16 (AMX / AVX-512 BF16 on a CPU; any recent GPU); ``visrep
+    doctor`` prints it."""
     device = torch.device(device_type)
     times = {}
     for dtype in (torch.float32, torch.bfloat16):
@@ -153,7 +154,12 @@ def bf16_is_fast(device_type: str = "cpu", n: int = 256) -> bool:
                 torch.cuda.synchronize()
             best = min(best, time.perf_counter() - start)
         times[dtype] = best
-    return times[torch.float32] / times[torch.bfloat16] >= 1.5
+    return round(times[torch.float32] / times[torch.bfloat16], 2)
+
+
+def bf16_is_fast(device_type: str = "cpu", n: int = 256) -> bool:
+    """Whether bf16 matmuls of the fast state update's size run at least 1.5x as fast as fp32 here."""
+    return bf16_speedup(device_type, n) >= 1.5
 
 
 def resolve_precision(mlp_precision: str, device: torch.device) -> torch.dtype | None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,7 +22,7 @@ def main(args: argparse.Namespace) -> int:
         "torch_threads": torch.get_num_threads(),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cuda": torch.cuda.is_available(),
-        "bf16_matmul_speedup": _bf16_speedup(),
+        "bf16_matmul_speedup": accel.bf16_speedup("cpu", 1024),
         "native_kernels": accel.status(),  # a failed build: its first error and the log path
         "carla_server": carla_server_status(),  # reachable? (VISREP_CARLA_HOST / VISREP_CARLA_PORT)
         "suites": check_suites(),
@@ -47,18 +46,3 @@ def carla_server_status() -> dict:
 
     return server_status(os.environ.get("VISREP_CARLA_HOST", "localhost"),
                          int(os.environ.get("VISREP_CARLA_PORT", "2000")))
-
-
-def _bf16_speedup(n: int = 1024) -> float:
-    """fp32 time / bf16 time of an n×n matmul: > 1.5 means the CPU has fast bf16 (AVX-512 BF16 / AMX)."""
-    import torch
-
-    times = {}
-    for dtype in (torch.float32, torch.bfloat16):
-        a = torch.randn(n, n, dtype=dtype)
-        a @ a
-        start = time.perf_counter()
-        for _ in range(5):
-            a @ a
-        times[dtype] = time.perf_counter() - start
-    return round(times[torch.float32] / times[torch.bfloat16], 2)
