@@ -37,3 +37,8 @@ def squashed_gaussian_log_prob(noise: Tensor, log_std: Tensor, pre_tanh: Tensor)
     gaussian = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
     correction = (2 * (math.log(2) - pre_tanh - nn.functional.softplus(-2 * pre_tanh))).sum(-1, keepdim=True)
     return gaussian - correction
+
+
+def squash_log_std(raw: Tensor, log_std_min: float, log_std_max: float) -> Tensor:
+    """A policy head's raw log std mapped into [log_std_min, log_std_max] through tanh (SAC-AE's form)."""
+    return log_std_min + 0.5 * (log_std_max - log_std_min) * (torch.tanh(raw) + 1)

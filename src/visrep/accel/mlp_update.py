@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.utils._pytree import tree_flatten, tree_unflatten
 
-from visrep.ops import squashed_gaussian_log_prob
+from visrep.ops import squash_log_std, squashed_gaussian_log_prob
 
 WIDE = 64  # a layer with both sides at least this wide runs in bf16 under mlp_precision bf16
 UPDATE_PATHS = ("modules", "functional", "compiled")
@@ -72,8 +72,7 @@ def policy(layers: Layers, obs: Tensor, noise: Tensor, log_std_min: float, log_s
            low: torch.dtype | None) -> tuple[Tensor, Tensor, Tensor]:
     """``SquashedGaussianActor.sample`` with the noise given: (tanh(sample), log_prob (B, 1), mean)."""
     mu, log_std = mlp_forward(layers, obs, low).chunk(2, dim=-1)
-    log_std = torch.tanh(log_std)
-    log_std = log_std_min + 0.5 * (log_std_max - log_std_min) * (log_std + 1)
+    log_std = squash_log_std(log_std, log_std_min, log_std_max)
     std = log_std.exp()
     pre_tanh = mu + noise * std
     return torch.tanh(pre_tanh), squashed_gaussian_log_prob(noise, log_std, pre_tanh), mu
@@ -242,13 +241,9 @@ class MLPUpdate:
     def act(self, obs: Tensor, noise: Tensor | None) -> Tensor:
         """The policy's action for a (1, D) state in fp32 (the master weights): tanh(mean) for
         ``noise`` None, else the sample ``SquashedGaussianActor.sample`` draws from that noise."""
-        spec = self.spec
-        mu, log_std = mlp_forward(self.actor_layers, obs, None).chunk(2, dim=-1)
         if noise is None:
-            return torch.tanh(mu)
-        log_std = torch.tanh(log_std)
-        log_std = spec.log_std_min + 0.5 * (spec.log_std_max - spec.log_std_min) * (log_std + 1)
-        return torch.tanh(mu + noise * log_std.exp())
+            return torch.tanh(mlp_forward(self.actor_layers, obs, None).chunk(2, dim=-1)[0])
+        return policy(self.actor_layers, obs, noise, self.spec.log_std_min, self.spec.log_std_max, None)[0]
 
 
 FUNCTIONS = {"critic": critic_grads, "actor": actor_alpha_grads}

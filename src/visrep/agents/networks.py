@@ -9,7 +9,7 @@ import torch
 from torch import Tensor, nn
 
 from visrep.encoders.base import orthogonal_init_
-from visrep.ops import squashed_gaussian_log_prob  # noqa: F401 - re-exported (the one tanh-Gaussian log-prob)
+from visrep.ops import squash_log_std, squashed_gaussian_log_prob  # noqa: F401 - the log-prob is re-exported
 
 
 @contextlib.contextmanager
@@ -66,9 +66,7 @@ class SquashedGaussianActor(nn.Module):
 
     def forward(self, h: Tensor) -> tuple[Tensor, Tensor]:
         mu, log_std = self.net(self.head(h)).float().chunk(2, dim=-1)
-        log_std = torch.tanh(log_std)
-        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
-        return mu, log_std
+        return mu, squash_log_std(log_std, self.log_std_min, self.log_std_max)
 
     def sample(self, h: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Returns (tanh(sample), log_prob (B,1), tanh(mean)) with the tanh change of variables."""
