@@ -52,6 +52,7 @@ class TrainConfig:
     init_from: str = ""  # run dir (or checkpoint file) to initialise weights from
     init_parts: str = "encoder,actor,critic"
     checkpoint_replay: bool = True  # store the replay buffer with each checkpoint (needed for exact resume)
+    trajectory_every_frames: int = 0  # last conv weight to trajectory/ every N frames (AIC Fig. 10); 0: off
     # the divergence guard of value-based agents (train/divergence.py, docs/methods/divergence.md)
     divergence_guard: bool = True
     divergence_window: int = 20  # logged rows per half of the critic-loss trend
@@ -62,7 +63,8 @@ class TrainConfig:
         for key in ("frames", "eval_every_frames", "update_every_steps", "updates_per_step", "keep_checkpoints"):
             if getattr(self, key) <= 0:
                 raise ValueError(f"{key}={getattr(self, key)} must be positive")
-        for key in ("seed_frames", "eval_episodes", "checkpoint_every_frames", "torch_threads"):
+        for key in ("seed_frames", "eval_episodes", "checkpoint_every_frames", "torch_threads",
+                    "trajectory_every_frames"):
             if getattr(self, key) < 0:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 0")
         if self.divergence_window < 1:

@@ -21,6 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vizdoom-table", action="store_true",
                         help="the AIC study's VizDoom Table 1: return and survival time mean / std / min / max over "
                              "the final evaluation's episodes, pooled over seeds: vizdoom_table.md/.csv")
+    parser.add_argument("--trajectory", action="store_true",
+                        help="the AIC study's Fig. 10: each run's last-conv-layer weight snapshots (recorded with "
+                             "trajectory_every_frames=N) embedded jointly by t-SNE, one panel per weight shape, "
+                             "with path length / displacement per run: trajectory.png/.json")
     parser.add_argument("--stats", action="store_true",
                         help="rliable statistics over seeds (IQM, mean, median, optimality gap with bootstrap CIs, "
                              "IQM over frames, performance profiles, P(improvement)): stats_*.csv/.png")
@@ -71,6 +75,12 @@ def main(args: argparse.Namespace) -> int:
         (args.out / "vizdoom_table.md").write_text(vizdoom_table.markdown(rows))
         vizdoom_table.write_csv(rows, args.out / "vizdoom_table.csv")
         table += "\n" + vizdoom_table.markdown(rows)
+    if args.trajectory:  # analysis/trajectory.py
+        from visrep.analysis import trajectory
+        from visrep.analysis.curves import experiment_name
+
+        png, summary = trajectory.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
+        print(f"wrote {png} and {summary}")
     if args.stats or args.html:  # analysis/stats.py, analysis/html.py
         from visrep.analysis.html import stats_and_html
 

@@ -11,6 +11,9 @@ One set of rules for every paradigm (docs/ARCHITECTURE.md, "Loops"):
 - **Evaluation** every ``eval_every_frames`` on the evaluation env (``builders.build_eval_env``), the
   policy mean and the true env reward; ``eval.csv`` gets a row and ``best.pt`` the weights of the best
   evaluation so far.
+- **Parameter trajectory** (``trajectory_every_frames`` > 0, the AIC study's Fig. 10): the last conv
+  layer's weight of the agent's encoder at frame 0 and every ``trajectory_every_frames`` after, written
+  where the loops evaluate (``analysis/trajectory.py``); on resume the snapshots above the resumed frame go.
 - **Signals**: ``stop_request`` turns the first SIGINT / SIGTERM into a flag the loop polls at its
   next safe point; a second one interrupts at once (the last checkpoint survives).
 """
@@ -24,6 +27,7 @@ from typing import Any
 import torch
 
 from visrep import checkpoint
+from visrep.analysis import trajectory
 from visrep.errors import CheckpointError, check_losses
 from visrep.log import Logger
 from visrep.train.evaluate import evaluate
@@ -31,7 +35,8 @@ from visrep.train.signals import StopRequest
 from visrep.utils import rng_state, seed_everything, set_rng_state
 
 # counters every loop keeps (in environment frames where they are positions on the budget)
-BASE_COUNTERS = {"frame": 0, "step": 0, "episode": 0, "next_eval": 0, "best_return": -float("inf")}
+BASE_COUNTERS = {"frame": 0, "step": 0, "episode": 0, "next_eval": 0, "next_trajectory": 0,
+                 "best_return": -float("inf")}
 
 
 class Session:
@@ -51,6 +56,7 @@ class Session:
                                          **extra_counters}
         self.logger = Logger(self.run_dir, cfg.tensorboard)
         self.last_eval: dict | None = None
+        self._trajectory_on = False  # set by start()
         self.bar = None
         self.stop = StopRequest()
         self._tick = (time.perf_counter(), 0)
@@ -58,6 +64,7 @@ class Session:
     # ------------------------------------------------------------------ start
     def start(self, agent: Any, resume: bool, map_location: torch.device | str = "cpu") -> dict | None:
         """Resume (returns the checkpoint's state, for the loop's extra parts) or start afresh."""
+        self._start_trajectory(agent)
         if resume:
             return self.restore(agent, map_location)
         if self.cfg.init_from:  # cross-task transfer: start from another run's weights
@@ -80,6 +87,7 @@ class Session:
         else:  # checkpoints from before log_rows: keep what was logged up to the checkpoint's frame
             self.logger.truncate_after(self.counters["frame"])
         self.logger.purge_tensorboard_after(self.counters["frame"])
+        trajectory.remove_after(self.run_dir, self.counters["frame"])  # recorded again: no duplicates
         state["path"] = str(path)
         return state
 
@@ -108,6 +116,7 @@ class Session:
 
     # ------------------------------------------------------------------ evaluation
     def evaluate_if_due(self, agent: Any, eval_env: Any) -> dict | None:
+        self.record_trajectory_if_due(agent)  # the loops' safe points are the evaluation points
         c, cfg = self.counters, self.cfg
         if c["frame"] < c["next_eval"] or cfg.eval_episodes <= 0:
             return None
@@ -125,6 +134,27 @@ class Session:
         while c["next_eval"] <= c["frame"]:
             c["next_eval"] += cfg.eval_every_frames
         return result
+
+    # ------------------------------------------------------------------ parameter trajectory
+    def _start_trajectory(self, agent: Any) -> None:
+        """With ``trajectory_every_frames`` on: meta.json, or one warning when there is no conv layer."""
+        self._trajectory_on = self.cfg.trajectory_every_frames > 0
+        if self._trajectory_on and trajectory.conv_weight(agent) is None:
+            _warn(f"trajectory_every_frames={self.cfg.trajectory_every_frames}: the encoder has no conv layer; "
+                  "no parameter trajectory is recorded")
+            self._trajectory_on = False
+        elif self._trajectory_on:
+            trajectory.write_meta(self.run_dir, agent)
+
+    def record_trajectory_if_due(self, agent: Any) -> Path | None:
+        """Save the last conv weight once the frame passes the next trajectory point (0, N, 2N, ...)."""
+        c = self.counters
+        if not self._trajectory_on or c["frame"] < c["next_trajectory"]:
+            return None
+        path = trajectory.save_snapshot(self.run_dir, c["frame"], trajectory.conv_weight(agent))
+        while c["next_trajectory"] <= c["frame"]:
+            c["next_trajectory"] += self.cfg.trajectory_every_frames
+        return path
 
     # ------------------------------------------------------------------ progress and logging
     def open_bar(self, desc: str = ""):
