@@ -195,6 +195,24 @@ def test_representation_step_trains_the_online_encoder_and_its_heads_only():
         assert len(moved_params(module, before[name])) == len(list(module.named_parameters())), name
 
 
+def test_oscillation_indicator_reads_the_online_encoders_representation_gradient():
+    # agent.oscillation_window=2: after two representation steps the indicator is
+    # (|g1| + |g2|) / |g1 + g2| of f^o's last conv gradient (the TD steps in between do not count)
+    from visrep.analysis.oscillation import last_conv_weight
+
+    agent, data = build(oscillation_window=2), batch()
+    weight, grads = last_conv_weight(agent.encoder), []
+    first = agent.representation_update(data, step=0)
+    grads.append(weight.grad.detach().clone())
+    agent.update(batch(seed=4), step=0)  # a TD step: f^o gets no gradient, the meter sees nothing
+    second = agent.representation_update(batch(seed=2), step=1)
+    grads.append(weight.grad.detach().clone())
+    assert "diagnostics/oscillation" not in first
+    expected = (grads[0].norm() + grads[1].norm()) / (grads[0] + grads[1]).norm()
+    assert second["diagnostics/oscillation"] == pytest.approx(expected.item(), rel=1e-5)
+    assert "diagnostics/oscillation" not in build().representation_update(data, step=0)  # off by default
+
+
 def test_per_step_momentum_is_the_ema_of_the_pre_step_online_weights():
     # Alg. 1 order: EMA (line 8) before the online step (line 11); the online step's gradient never
     # reaches theta^m, so theta^m after the step is exactly the EMA of theta^o before it

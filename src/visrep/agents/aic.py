@@ -20,6 +20,7 @@ from visrep import accel
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, actor_alpha_losses, adam, evaluating
 from visrep.agents.sac import optimizer_params
 from visrep.agents.targets import soft_td_target, soft_update_
+from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.adaptor import MomentumAdaptorEncoder, momentum_source_weight
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
@@ -59,10 +60,12 @@ class AICConfig:
     dynamics_hidden_dim: int = 1024
     dynamics_state: bool = True  # include L_state (P's latent next-state term of Eq. 12)
     grad_clip: float = 0.0  # 0: off
+    oscillation_window: int = 0  # > 0: the oscillation indicator of f^o's last conv over T representation steps
 
     def __post_init__(self) -> None:
         check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth", "critic_target_update_every",
                                     "actor_update_every"))
+        check_sizes(self, "agent", ("oscillation_window",), minimum=0)
         momentum_source_weight(self.momentum_tau, self.momentum_convention)  # validates both
         if self.momentum_update not in MOMENTUM_UPDATES:
             raise ConfigError(f"agent.momentum_update={self.momentum_update!r} is not valid; choose one of: "
@@ -106,6 +109,8 @@ class AIC:
         # every online parameter, frozen or not: Adam skips those without a gradient (as SAC's critic_opt)
         self.representation_opt = adam(list(self.encoder.parameters()) + list(self.distillation.parameters())
                                        + list(self.dynamics.parameters()), lr=cfg.encoder_lr)
+        # f^o is the encoder the representation loss trains (the TD loss moves only the adaptors)
+        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
 
     @property
     def alpha(self) -> Tensor:
@@ -215,18 +220,21 @@ class AIC:
             loss = loss + self.cfg.trans_weight * trans_loss
             metrics.update(trans_metrics)
             metrics["representation/trans"] = trans_loss.item()
-        self._step([self.representation_opt], loss, "representation/loss")
+        self._step([self.representation_opt], loss, "representation/loss",
+                   before_step=lambda: metrics.update(self.oscillation()))  # f^o's gradient, before clipping
         metrics["representation/loss"] = loss.item()
         return metrics
 
-    def _step(self, optimizers: list, loss: Tensor, name: str) -> None:
+    def _step(self, optimizers: list, loss: Tensor, name: str, before_step=None) -> None:
         """Gradients for these optimizers' parameters only (the actor loss runs through h_c, which it
-        must not train)."""
+        must not train); ``before_step`` sees the gradients before clipping."""
         check_finite(loss.item(), name, "an AIC update")  # before backward: no non-finite gradient lands
         for opt in optimizers:
             opt.zero_grad(set_to_none=True)
         params = optimizer_params(optimizers)
         loss.backward(inputs=params)
+        if before_step is not None:
+            before_step()
         if self.cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
         for opt in optimizers:

@@ -19,6 +19,7 @@ from visrep import accel
 from visrep import augment as augmentations
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
 from visrep.agents.targets import soft_update_, td_target
+from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.objectives.step import objective_step
@@ -151,7 +152,7 @@ class SAC:
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
-        self.oscillation = _oscillation_hook(self.encoder, cfg.oscillation_window)
+        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.fast = self._fast_update() if cfg.update_path != "modules" else None
 
     def _fast_update(self):
@@ -444,15 +445,6 @@ def batch_diagnostics(batch: Batch, target_q: Tensor, z_norm: Tensor) -> dict[st
             "diagnostics/discount_mean": batch.discount.mean().item(),
             "diagnostics/target_q_max": target_q.max().item(),
             "diagnostics/z_norm": z_norm.mean().item()}
-
-
-def _oscillation_hook(encoder: nn.Module, window: int):
-    """``diagnostics/oscillation`` of the encoder's last conv (docs/methods/aic_objectives.md), or a no-op."""
-    if window <= 0 or not any(isinstance(m, nn.Conv2d) for m in encoder.modules()):
-        return dict
-    from visrep.analysis.oscillation import oscillation_hook
-
-    return oscillation_hook(encoder, window)
 
 
 def _zero_grad(optimizers: list) -> None:

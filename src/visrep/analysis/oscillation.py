@@ -85,3 +85,11 @@ def oscillation_hook(encoder: nn.Module, window: int) -> Callable[[], dict[str, 
 
     hook.meter = meter  # type: ignore[attr-defined]  # for tests and reports
     return hook
+
+
+def oscillation_metric(encoder: nn.Module, window: int) -> Callable[[], dict[str, float]]:
+    """An agent's ``agent.oscillation_window`` switch: ``oscillation_hook(encoder, window)``, or a no-op
+    returning {} when the window is 0 or the encoder has no conv layer (state SAC)."""
+    if window <= 0 or not any(isinstance(m, nn.Conv2d) for m in encoder.modules()):
+        return dict
+    return oscillation_hook(encoder, window)
