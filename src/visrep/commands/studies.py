@@ -114,6 +114,20 @@ STUDIES: dict[str, dict] = {
         "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in _AIC_FIG6], "seeds": "1-5",
                   "overrides": ["frames=500000", "eval_every_frames=10000"]},
     },
+    "aic/heavy-cartpole": {
+        "about": "AIC study's heavy-encoder comparison (Figs. 1b / 8) on cartpole_swingup from pixels: AIC vs SAC vs "
+                 "SAC + auxiliary, each with Conv-4 and ResNet-18, the oscillation indicator of the trained "
+                 "encoder's last conv and its weight trajectory recorded (report: --oscillation --trajectory)",
+        "report": ["--stats", "--oscillation", "--trajectory"],
+        # quick: ResNet-18 at quarter width (the presets), 30k frames, bf16 + channels_last (docs/results.md)
+        "quick": {"presets": [f"aic/cartpole_swingup-{m}{e}-quick" for m in ("aic", "sac", "sac-aux")
+                              for e in ("", "-resnet18")], "seeds": "1-2",
+                  "overrides": ["frames=30000", "precision=bf16", "channels_last=true",
+                                "trajectory_every_frames=2500"]},
+        "paper": {"presets": [f"aic/cartpole_swingup-{m}{e}-quick" for m in ("aic", "sac", "sac-aux")
+                              for e in ("", "-resnet18")], "seeds": "1-5",
+                  "overrides": ["frames=500000", "eval_every_frames=10000", "trajectory_every_frames=10000"]},
+    },
     "aic/fig7": {
         "about": "AIC study Fig. 7 (decoupling strategies) on highway-env: greedy bootstrapping (AIC) vs stepping "
                  "decoupling, Conv-4",

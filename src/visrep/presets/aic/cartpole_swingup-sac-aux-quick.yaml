@@ -1,9 +1,3 @@
-description: "SAC + auxiliary (AIC Eq. 12-13: reward, next-state and next-observation heads), the AIC study's Fig. 6 / 8 baseline, on cartpole_swingup, quick CPU scale (50k frames)"
-base: aic/cartpole_swingup-sac-aux
-env: {render: fast}
-agent: {batch_size: 64}
-replay: {capacity: 50000}
-frames: 50000
-seed_frames: 2000
-checkpoint_every_frames: 25000
-device: cpu
+description: "SAC + auxiliary (AIC Eq. 12-13: reward, next-state and next-observation heads), the AIC study's Fig. 6 / 8 baseline, on cartpole_swingup with the encoder and heads of aic/cartpole_swingup-aic-quick (Conv-4, 256-d, batch 64), CPU scale, 50k frames"
+base: aic/cartpole_swingup-sac-quick
+objective: {name: sac_aux}
