@@ -38,6 +38,7 @@ class TrainConfig:
     updates_per_step: int = 1
     eval_every_frames: int = 10_000
     eval_episodes: int = 10
+    eval_sampled_episodes: int = 0  # > 0: each evaluation also runs this many sampled-policy episodes; 0: off
     checkpoint_every_frames: int = 50_000  # 0: only at the end (and on SIGINT/SIGTERM)
     keep_checkpoints: int = 2
     log_every_frames: int = 1_000
@@ -63,7 +64,7 @@ class TrainConfig:
         for key in ("frames", "eval_every_frames", "update_every_steps", "updates_per_step", "keep_checkpoints"):
             if getattr(self, key) <= 0:
                 raise ValueError(f"{key}={getattr(self, key)} must be positive")
-        for key in ("seed_frames", "eval_episodes", "checkpoint_every_frames", "torch_threads",
+        for key in ("seed_frames", "eval_episodes", "eval_sampled_episodes", "checkpoint_every_frames", "torch_threads",
                     "trajectory_every_frames"):
             if getattr(self, key) < 0:
                 raise ValueError(f"{key}={getattr(self, key)} must be >= 0")

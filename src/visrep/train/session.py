@@ -121,7 +121,8 @@ class Session:
         if c["frame"] < c["next_eval"] or cfg.eval_episodes <= 0:
             return None
         video = self.run_dir / "videos" / f"eval_{c['frame']:010d}.mp4" if cfg.save_video else None
-        result = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed, c["step"], video)
+        result = evaluate(agent, eval_env, cfg.eval_episodes, cfg.seed, c["step"], video,
+                          sampled_episodes=cfg.eval_sampled_episodes)
         result.pop("returns")
         self.logger.log("eval", c["frame"], {"step": c["step"], **result})
         self.logger.flush()

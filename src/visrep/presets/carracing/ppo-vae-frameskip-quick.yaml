@@ -3,6 +3,7 @@ base: carracing/ppo-vae-frameskip
 frames: 64000
 eval_every_frames: 16000
 eval_episodes: 2
+eval_sampled_episodes: 5  # the sampled (training) policy beside the mean: docs/methods/ppo.md
 checkpoint_every_frames: 0
 env:
   no_progress_steps: 20
