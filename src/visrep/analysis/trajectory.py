@@ -33,9 +33,15 @@ PATTERN = re.compile(r"frame_(\d{10})\.npy")
 MISSING_HINT = "record one with trajectory_every_frames=<frames> (e.g. 10000) in the run's config"
 
 
+def recorded_encoder(agent) -> nn.Module | None:
+    """The encoder whose trajectory is recorded: ``parts()["encoder"]``, for AIC the online encoder f^o
+    (the one the study plots; the momentum adaptor encoder f^m only follows it by EMA)."""
+    return agent.parts().get("encoder") if hasattr(agent, "parts") else None
+
+
 def conv_weight(agent) -> nn.Parameter | None:
     """The last conv layer's weight of the agent's (online) encoder, or None when it has none."""
-    encoder = agent.parts().get("encoder") if hasattr(agent, "parts") else None
+    encoder = recorded_encoder(agent)
     if encoder is None or not any(isinstance(m, nn.Conv2d) for m in encoder.modules()):
         return None
     return last_conv_weight(encoder)
@@ -49,7 +55,7 @@ def write_meta(run_dir: Path, agent) -> None:
     """``trajectory/meta.json``: which layer is recorded and its shape (the figure groups runs by it)."""
     from visrep.rundir import write_json
 
-    weight, encoder = conv_weight(agent), agent.parts()["encoder"]
+    weight, encoder = conv_weight(agent), recorded_encoder(agent)
     name = next(n for n, p in encoder.named_parameters() if p is weight)
     folder = Path(run_dir) / FOLDER
     folder.mkdir(parents=True, exist_ok=True)
