@@ -25,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the AIC study's Fig. 10: each run's last-conv-layer weight snapshots (recorded with "
                              "trajectory_every_frames=N) embedded jointly by t-SNE, one panel per weight shape, "
                              "with path length / displacement per run: trajectory.png/.json")
+    parser.add_argument("--oscillation", action="store_true",
+                        help="the AIC study's Figs. 1b / 8: eval return beside the oscillation indicator of each "
+                             "run's encoder (recorded with agent.oscillation_window=T), with its mean over the run "
+                             "and its last third per experiment: oscillation.png/.json/.md")
     parser.add_argument("--stats", action="store_true",
                         help="rliable statistics over seeds (IQM, mean, median, optimality gap with bootstrap CIs, "
                              "IQM over frames, performance profiles, P(improvement)): stats_*.csv/.png")
@@ -81,6 +85,13 @@ def main(args: argparse.Namespace) -> int:
 
         png, summary = trajectory.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
         print(f"wrote {png} and {summary}")
+    if args.oscillation:  # analysis/oscillation_report.py
+        from visrep.analysis import oscillation_report
+        from visrep.analysis.curves import experiment_name
+
+        png, _, osc_table = oscillation_report.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
+        table += "\n" + osc_table
+        print(f"wrote {png}")
     if args.stats or args.html:  # analysis/stats.py, analysis/html.py
         from visrep.analysis.html import stats_and_html
 
