@@ -51,6 +51,24 @@ def test_snapshots_at_frame_zero_and_every_n_frames_hold_the_last_conv_weight(tm
     assert ckpt["counters"]["frame"] == 500 and ckpt["counters"]["next_trajectory"] == 600
 
 
+@pytest.mark.parametrize("preset,overrides", [
+    ("vizdoom/fake-dqn", ["frames=300", "seed_frames=100"]),
+    ("debug", ["paradigm=on_policy", "agent.name=ppo", "agent.hidden_dim=16", "agent.batch_size=50",
+               "agent.epochs=1", "agent.rollout_steps=50", "frames=200"]),
+], ids=["dqn", "ppo-pixels"])
+def test_dqn_and_pixel_ppo_record_their_conv_encoder(tmp_path, preset, overrides):
+    cfg = config.load(preset, [f"runs_dir={tmp_path}", *FAST, *overrides, "eval_episodes=1",
+                               "trajectory_every_frames=100"])
+    run_dir = rundir.create_run_dir(cfg)
+    trainer = (off_policy.OffPolicyTrainer if cfg.paradigm == "off_policy" else on_policy.OnPolicyTrainer)(
+        cfg, run_dir)
+    trainer.run()
+    assert frames(run_dir) == list(range(0, cfg.frames + 1, 100))
+    last = np.load(trajectory.snapshot_path(run_dir, cfg.frames))
+    assert np.array_equal(last, last_conv_weight(trainer.agent.encoder).detach().reshape(-1).numpy())
+    assert not np.array_equal(np.load(trajectory.snapshot_path(run_dir, 0)), last)
+
+
 def test_off_is_the_default_and_negative_is_one_line(tmp_path):
     cfg, run_dir = tiny_run(tmp_path, "frames=300")
     off_policy.run(cfg, run_dir)
