@@ -72,7 +72,7 @@ def resnet_encoder(obs_shape=SMALL):  # BatchNorm: buffers that a train-mode pas
 
 def build(encoder_fn=conv_encoder, obs_shape=SMALL, seed=0, precision="fp32", channels_last=False, **overrides):
     torch.manual_seed(seed)
-    cfg = AICConfig(hidden_dim=32, actor_update_every=1, critic_target_update_every=1, **overrides)
+    cfg = AICConfig(**{"hidden_dim": 32, "actor_update_every": 1, "critic_target_update_every": 1, **overrides})
     encoder = encoder_fn(obs_shape)
     return AIC(cfg, encoder, obs_shape, SPACE, torch.device("cpu"), StandInDistillation(encoder.repr_dim, 1e-3),
                StandInDynamics(encoder.repr_dim, 2, obs_shape, 32), precision, channels_last)
@@ -153,6 +153,22 @@ def test_ema_moves_by_the_configured_factor_in_the_configured_direction(conventi
         assert torch.equal(value, online[key]), key  # BatchNorm statistics: copied
     per_step = build(momentum_update="representation_step")
     assert per_step.sync_momentum() is False  # the EMA runs in each representation step instead
+
+
+# ---------------------------------------------------------------- cadence
+@pytest.mark.parametrize("env_step", [625, 1250])  # the env step of a greedy policy stage, odd or even
+def test_policy_stage_cadence_counts_td_steps_not_the_constant_env_step(env_step):
+    # defect (issue 12): a greedy policy stage runs all its TD steps at one env step; with `step % 2` the
+    # actor and target updated on every step of an even stage and never in an odd one
+    agent = build(actor_update_every=2, critic_target_update_every=2)
+    data = batch()
+    updated = ["actor/loss" in agent.update(data, env_step) for _ in range(6)]
+    assert updated == [True, False] * 3
+    state = agent.state_dict()
+    assert state["td_updates"] == 6
+    again = build(actor_update_every=2, critic_target_update_every=2)
+    again.load_state_dict(state)  # a resumed run keeps the phase
+    assert "actor/loss" in again.update(data, env_step) and "actor/loss" not in again.update(data, env_step)
 
 
 # ---------------------------------------------------------------- what each stage trains

@@ -81,7 +81,8 @@ def test_functional_update_respects_the_actor_and_target_cadence():
     ref_metrics = [ref.update(b, step) for step, b in enumerate(data, start=1)]
     torch.manual_seed(1)
     metrics = [fast.update(b, step) for step, b in enumerate(data, start=1)]
-    assert metrics == ref_metrics and "actor/loss" not in metrics[0] and "actor/loss" in metrics[1]
+    # the cadence counts updates from 0 (not the env step passed): actor at updates 0, 2, ...
+    assert metrics == ref_metrics and "actor/loss" in metrics[0] and "actor/loss" not in metrics[1]
     assert all(torch.equal(x, y) for x, y in zip(tensors(ref).values(), tensors(fast).values()))
 
 

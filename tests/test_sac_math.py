@@ -218,3 +218,28 @@ def test_ppo_normalize_advantage_option_reaches_the_update():
     # the surrogate of the first (only) minibatch sees the normalised advantages: ratio 1 at the start
     assert metrics["normalised"]["ppo/policy_loss"] == pytest.approx(0.0, abs=1e-6)
     assert metrics["plain"]["ppo/policy_loss"] == pytest.approx(-raw_advantage.mean().item(), rel=1e-4)
+
+
+def test_actor_and_target_cadence_counts_updates_not_env_steps():
+    # defect (issue 12): the cadence read the env step, so updates_per_step=2 updated the actor on both
+    # updates of even steps and on neither of odd ones; it counts the agent's updates now (and resumes)
+    from visrep.encoders.identity import IdentityConfig, make_identity
+
+    def build():
+        torch.manual_seed(0)
+        cfg = SACConfig(batch_size=8, hidden_dim=16, actor_update_every=2, critic_target_update_every=2)
+        return SAC(cfg, make_identity(IdentityConfig(), (4,)), (4,), gym.spaces.Box(-1, 1, (2,)), torch.device("cpu"))
+
+    g = torch.Generator().manual_seed(0)
+    data = Batch(obs=torch.randn(8, 4, generator=g), action=torch.rand(8, 2, generator=g) * 2 - 1,
+                 reward=torch.rand(8, 1, generator=g), discount=torch.full((8, 1), 0.99),
+                 next_obs=torch.randn(8, 4, generator=g))
+    agent = build()
+    target = [p.detach().clone() for p in agent.critic_target.parameters()]
+    steps = [7, 7, 8, 8, 9, 9]  # two updates per env step
+    updated = ["actor/loss" in agent.update(data, step) for step in steps]
+    assert updated == [True, False, True, False, True, False]
+    assert any(not torch.equal(a, b) for a, b in zip(target, agent.critic_target.parameters()))
+    resumed = build()
+    resumed.load_state_dict(agent.state_dict())
+    assert resumed.updates == 6 and "actor/loss" in resumed.update(data, 10)

@@ -99,6 +99,7 @@ class AIC:
                                            cfg.hidden_depth, cfg.log_std_min, cfg.log_std_max).to(self.device)
         self.log_alpha = torch.tensor(float(np.log(cfg.init_temperature)), device=self.device, requires_grad=True)
         self.target_entropy = -float(self.action_dim) if cfg.target_entropy is None else cfg.target_entropy
+        self.td_updates = 0  # TD steps so far: the actor / target cadence counts these
         self.distillation, self.dynamics = distillation.to(self.device), dynamics.to(self.device)
         self.inputs.place(self.encoder, self.momentum)
         self.critic_opt = adam([{"params": list(self.critic.parameters())},
@@ -161,9 +162,12 @@ class AIC:
         self._step([self.critic_opt], critic_loss, "critic/loss")
         metrics = {"critic/loss": critic_loss.item(), "critic/q": q1.mean().item(),
                    "critic/target_q": target_q.mean().item()}
-        if step % self.cfg.actor_update_every == 0:
+        # the cadence counts TD steps, not env steps: a greedy policy stage runs all its updates at one
+        # env step, where `step % 2` would update the actor and target every time or never
+        index, self.td_updates = self.td_updates, self.td_updates + 1
+        if index % self.cfg.actor_update_every == 0:
             metrics.update(self._update_actor_and_alpha(z.detach()))  # the actor must not train beta
-        if step % self.cfg.critic_target_update_every == 0:
+        if index % self.cfg.critic_target_update_every == 0:
             soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
         return metrics
 
@@ -258,6 +262,7 @@ class AIC:
     def state_dict(self) -> dict:
         state = {key: getattr(self, key).state_dict() for key in self.MODULES + self.OPTIMIZERS}
         state["log_alpha"] = self.log_alpha.detach().clone()
+        state["td_updates"] = self.td_updates
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -265,6 +270,7 @@ class AIC:
             getattr(self, key).load_state_dict(state[key])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
+        self.td_updates = int(state.get("td_updates", 0))  # checkpoints before the counter: restart the cadence
 
 
 def make_aic(cfg: AICConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,

@@ -154,6 +154,7 @@ class SAC:
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad)
         self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.fast = self._fast_update() if cfg.update_path != "modules" else None
+        self.updates = 0  # updates so far: the actor / target cadence counts these
 
     def _fast_update(self):
         """The functional / compiled update of ``accel.mlp_update``: MLPs on states only."""
@@ -223,10 +224,11 @@ class SAC:
         batch = batch.to(self.device)
         if self.fast is not None:
             return self._update_functional(batch, step)
+        actor_due, target_due = self._cadence()
         metrics, h = self._update_critic(batch)
-        if step % self.cfg.actor_update_every == 0:
+        if actor_due:
             metrics.update(self._update_actor_and_alpha(h.detach()))  # actor must not train the encoder
-        if step % self.cfg.critic_target_update_every == 0:
+        if target_due:
             soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
             soft_update_(self.encoder_target, self.encoder, self.cfg.encoder_tau)
         return metrics
@@ -238,6 +240,7 @@ class SAC:
 
         step_ = functools.partial(self._clip_and_step, fast=True)
         cfg, fast, size = self.cfg, self.fast, len(batch)
+        actor_due, target_due = self._cadence()
         noise = torch.randn(size, self.action_dim, device=self.device)
         grads, loss, q, target_q = fast.critic(batch.obs, batch.action, batch.reward, batch.discount, batch.next_obs,
                                                noise)
@@ -246,7 +249,7 @@ class SAC:
         set_grads(fast.critic_params, grads)
         step_([self.critic_opt])
         metrics = {"critic/loss": critic_loss, "critic/q": q.item(), "critic/target_q": target_q.item()}
-        if step % cfg.actor_update_every == 0:
+        if actor_due:
             noise = torch.randn(size, self.action_dim, device=self.device)
             actor_grads, alpha_grad, actor_loss, alpha_loss, entropy = fast.actor_alpha(batch.obs, noise)
             actor_value, alpha_value = actor_loss.item(), alpha_loss.item()
@@ -258,9 +261,15 @@ class SAC:
             step_([self.alpha_opt])
             metrics.update({"actor/loss": actor_value, "actor/entropy": entropy.item(),
                             "alpha/value": self.alpha.item(), "alpha/loss": alpha_value})
-        if step % cfg.critic_target_update_every == 0:
+        if target_due:
             fast.soft_update_critic(cfg.critic_tau)  # the identity encoder has no weights to average
         return metrics
+
+    def _cadence(self) -> tuple[bool, bool]:
+        """(actor due, target due) for this update, counted in updates (0, 1, ...), not env steps: with
+        ``updates_per_step`` > 1 or ``update_every_steps`` > 1 an env-step count would clump or skip them."""
+        index, self.updates = self.updates, self.updates + 1
+        return index % self.cfg.actor_update_every == 0, index % self.cfg.critic_target_update_every == 0
 
     @torch.no_grad()
     def _target_q(self, batch: Batch) -> Tensor:
@@ -406,7 +415,7 @@ class SAC:
             "critic": self.critic.state_dict(), "critic_target": self.critic_target.state_dict(),
             "actor": self.actor.state_dict(), "log_alpha": self.log_alpha.detach().clone(),
             "critic_opt": self.critic_opt.state_dict(), "actor_opt": self.actor_opt.state_dict(),
-            "alpha_opt": self.alpha_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(), "updates": self.updates,
         }
         if self.objective is not None:
             state["objective"] = self.objective.state_dict()
@@ -420,6 +429,7 @@ class SAC:
             self.log_alpha.copy_(state["log_alpha"])
         for key in ("critic_opt", "actor_opt", "alpha_opt"):
             getattr(self, key).load_state_dict(state[key])
+        self.updates = int(state.get("updates", 0))  # checkpoints before the counter: restart the cadence
         if self.objective is not None:
             self.objective.load_state_dict(state["objective"])
             if self.objective_opt is not None:
