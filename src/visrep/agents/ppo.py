@@ -240,6 +240,26 @@ class PPOAgent:
         out = {k: v / n_batches for k, v in totals.items()}
         out["ppo/value_target"] = float(target.mean())
         out["ppo/advantage"] = float(advantage.mean())
+        if not self.discrete:
+            out.update(self.policy_summary(rollout["obs"]))
+        return out
+
+    @torch.no_grad()
+    def policy_summary(self, stored: Tensor, chunk: int = 512) -> dict[str, float]:
+        """Mean Beta alpha, beta and mean env action per action dimension over stored observations.
+
+        What the evaluation (the Beta mean) will do, logged per update: on CarRacing the mean action
+        starts at gas = brake = 0.5, where the car only creeps (docs/methods/ppo.md "The mean policy")."""
+        with evaluation_mode(self.encoder):
+            pairs = [self._policy(self.features(stored[i : i + chunk].to(self.device)))
+                     for i in range(0, len(stored), chunk)]
+        alpha, beta = torch.cat([a for a, _ in pairs]), torch.cat([b for _, b in pairs])
+        mean_action = self.low + self.span * (alpha / (alpha + beta))
+        out = {}
+        for d in range(alpha.shape[1]):
+            out[f"ppo/alpha_{d}"] = float(alpha[:, d].mean())
+            out[f"ppo/beta_{d}"] = float(beta[:, d].mean())
+            out[f"ppo/mean_action_{d}"] = float(mean_action[:, d].mean())
         return out
 
     def _minibatch(
