@@ -43,9 +43,11 @@ def test_update_logs_the_policy_summary_for_box_actions_only():
     obs = np.random.default_rng(0).normal(size=(6, 2)).astype(np.float32)
     flags = [False] * 6
     for space, logged in ((None, True), (spaces.Discrete(3), False)):
-        agent = _state_agent(PPOConfig(rollout_steps=6, batch_size=3, epochs=1), action_space=space)
+        # lr 0: the weights stay, so the mean over the two equal minibatches is the rollout's summary
+        agent = _state_agent(PPOConfig(rollout_steps=6, batch_size=3, epochs=1, lr=0.0), action_space=space)
         rollout = _rollout(agent, obs, [0.1] * 6, flags, flags, [o + 1 for o in obs])
         metrics = agent.update(rollout, 0)
         assert ("ppo/mean_action_0" in metrics) is logged
-        if logged:  # the summary of the updated policy on the rollout's observations
-            assert metrics == {**metrics, **agent.policy_summary(rollout["obs"])}
+        if logged:
+            expected = agent.policy_summary(torch.as_tensor(obs))
+            assert {k: metrics[k] for k in expected} == pytest.approx(expected, rel=1e-6)

@@ -240,20 +240,16 @@ class PPOAgent:
         out = {k: v / n_batches for k, v in totals.items()}
         out["ppo/value_target"] = float(target.mean())
         out["ppo/advantage"] = float(advantage.mean())
-        if not self.discrete:
-            out.update(self.policy_summary(rollout["obs"]))
         return out
 
     @torch.no_grad()
-    def policy_summary(self, stored: Tensor, chunk: int = 512) -> dict[str, float]:
-        """Mean Beta alpha, beta and mean env action per action dimension over stored observations.
+    def policy_summary(self, z: Tensor) -> dict[str, float]:
+        """Mean Beta alpha, beta and mean env action per action dimension at features ``z`` (B, D).
 
-        What the evaluation (the Beta mean) will do, logged per update: on CarRacing the mean action
-        starts at gas = brake = 0.5, where the car only creeps (docs/methods/ppo.md "The mean policy")."""
-        with evaluation_mode(self.encoder):
-            pairs = [self._policy(self.features(stored[i : i + chunk].to(self.device)))
-                     for i in range(0, len(stored), chunk)]
-        alpha, beta = torch.cat([a for a, _ in pairs]), torch.cat([b for _, b in pairs])
+        What the evaluation (the Beta mean) does, logged with each update as the mean over its minibatches:
+        on CarRacing the mean action starts at gas = brake = 0.5, where the car only creeps
+        (docs/methods/ppo.md "The mean policy"). An actor pass on detached features: no encoder pass."""
+        alpha, beta = self._policy(z.detach())
         mean_action = self.low + self.span * (alpha / (alpha + beta))
         out = {}
         for d in range(alpha.shape[1]):
@@ -297,6 +293,7 @@ class PPOAgent:
             **{f"ppo/{name}": term.item() for name, term in terms.items()},
             "ppo/loss": loss.item(),
             **metrics,
+            **({} if self.discrete else self.policy_summary(z)),
         }
 
     def log_prob_entropy(self, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
