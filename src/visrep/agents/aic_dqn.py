@@ -25,6 +25,7 @@ from visrep.agents.dqn import DQNConfig, QHead, dqn_target, epsilon_at, explore
 from visrep.agents.networks import adam
 from visrep.agents.sac import optimizer_params
 from visrep.agents.targets import soft_update_
+from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.adaptor import MomentumAdaptorEncoder
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.errors import ConfigError, check_finite
@@ -35,7 +36,7 @@ from visrep.utils import autocast
 DQN_KEYS = ("batch_size", "hidden_dim", "hidden_depth", "lr", "huber_delta", "double_q", "target_update_every",
             "target_tau", "eps_init", "eps_final", "eps_steps", "eval_eps")
 AIC_KEYS = ("momentum_tau", "momentum_convention", "momentum_update", "representation_td", "encoder_lr",
-            "trans_weight", "distill_eps", "dynamics_hidden_dim", "dynamics_state", "grad_clip")
+            "trans_weight", "distill_eps", "dynamics_hidden_dim", "dynamics_state", "grad_clip", "oscillation_window")
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,7 @@ class AICDQNConfig:
     dynamics_hidden_dim: int = 1024
     dynamics_state: bool = True
     grad_clip: float = 0.0  # the representation step's clip (AIC's); 0: off
+    oscillation_window: int = 0  # > 0: the oscillation indicator of f^o's last conv over T representation steps
 
     def __post_init__(self) -> None:
         DQNConfig(**{key: getattr(self, key) for key in DQN_KEYS})
@@ -128,6 +130,7 @@ class AICDQN:
         # every online parameter, frozen or not: Adam skips those without a gradient (as AIC)
         self.representation_opt = adam(list(self.encoder.parameters()) + list(self.distillation.parameters())
                                        + list(self.dynamics.parameters()), lr=cfg.encoder_lr)
+        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)  # read by AIC's step
         self.updates = 0
 
     def _q_values(self, q: nn.Module, z: Tensor) -> Tensor:
