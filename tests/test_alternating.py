@@ -259,6 +259,23 @@ def test_stepping_decoupling_updates_encoder_then_policy_every_step(tmp_path, st
     assert "representation/loss" in rows(t.run_dir, "train")[-1] and "critic/loss" in rows(t.run_dir, "train")[-1]
 
 
+def test_initial_decoupling_pretrains_once_on_the_random_frames_then_freezes_the_encoder(tmp_path, standin):
+    t = trainer(tmp_path, "alternate.mode=initial", "frames=100", "eval_every_frames=40")
+    t.run()
+    stages = [(r["stage"], int(r["cycle"]), int(r["frame"])) for r in rows(t.run_dir, "stages")]
+    assert stages == [("collect", 0, 60), ("represent", 0, 60)]  # then one long collection to the budget
+    kinds = [(k, trainable) for k, trainable, _ in t.agent.calls]
+    represent = sum(k == "represent" for k, _ in kinds)
+    assert 2 <= represent <= 3 * 4  # 2-3 epochs of 4 batches over the 60 random frames, nothing after
+    # one policy update per env step after the seed frames: frames 61..100 (the step reaching 60 ends the seed)
+    assert kinds == [("represent", True)] * represent + [("policy", False)] * 40
+    seen = [w for _, w in t.agent.encoder_seen]
+    assert all(torch.equal(seen[0], w) for w in seen[1:])  # frozen for good after the representation stage
+    assert t.agent.syncs == 1
+    assert "critic/loss" in rows(t.run_dir, "train")[-1]
+    assert [int(r["frame"]) for r in rows(t.run_dir, "eval")] == [0, 60, 80]  # evaluated while it learns
+
+
 def test_refusals_are_one_line(tmp_path, standin):
     with pytest.raises(ConfigError, match="convergence_key='nope'.*representation/loss"):
         trainer(tmp_path / "a", "alternate.convergence_key=nope").run()

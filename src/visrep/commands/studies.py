@@ -130,10 +130,12 @@ STUDIES: dict[str, dict] = {
     },
     "aic/fig7": {
         "about": "AIC study Fig. 7 (decoupling strategies) on highway-env: greedy bootstrapping (AIC) vs stepping "
-                 "decoupling, Conv-4",
+                 "decoupling vs initial decoupling, Conv-4",
         "report": ["--stats"],
-        "quick": {"presets": ["aic/highway-aic-quick", "aic/highway-stepping-quick"], "seeds": "1-3", "overrides": []},
-        "paper": {"presets": ["aic/highway-aic", "aic/highway-stepping"], "seeds": "1-5", "overrides": []},
+        "quick": {"presets": [f"aic/highway-{m}-quick" for m in ("aic", "stepping", "initial")], "seeds": "1-3",
+                  "overrides": []},
+        "paper": {"presets": [f"aic/highway-{m}" for m in ("aic", "stepping", "initial")], "seeds": "1-5",
+                  "overrides": []},
     },
     "aic/fig8": {
         "about": "AIC study Fig. 8 (heavy encoders) on highway-env: AIC and stepping decoupling with Conv-4 and "

@@ -10,6 +10,9 @@ docs/methods/alternating.md. Greedy (``alternate.mode=greedy``): collect random 
   3. **collection** of ``collect_frames`` new env frames (whole episodes) with the policy;
 until the frame budget is spent. Stepping decoupling (``mode=stepping``, the study's Fig. 7 baseline):
 one representation update then one frozen-encoder policy update per env step, as the off-policy loop.
+Initial decoupling (``mode=initial``, Fig. 7's other baseline): the random-policy seed frames, one
+representation stage on them, then the encoder stays frozen and the rest of the budget is one long
+collection with one policy update per env step (SAC on a pretrained, frozen encoder).
 
 Wiring only: parts from ``builders``, resume / checkpoints / evaluation / signals from ``Session``.
 Exact resume mid-stage: the counters hold the stage, cycle, epoch, batch position and running sums;
@@ -48,7 +51,7 @@ STAGE_NAMES = {COLLECT: "collect", REPRESENT: "represent", POLICY: "policy"}
 class AlternateConfig:
     """The ``alternate`` section: stage lengths and the representation stage's convergence rule."""
 
-    mode: Literal["greedy", "stepping"] = "greedy"
+    mode: Literal["greedy", "stepping", "initial"] = "greedy"
     collect_frames: int = 10_000  # env frames collected between cycles (whole episodes)
     batch_size: int = 0  # representation-stage batch; 0: agent.batch_size
     min_epochs: int = 2  # epochs before convergence may be declared
@@ -161,7 +164,7 @@ class AlternatingTrainer:
     def _next_stage(self) -> None:
         """Log the stage that ended and enter the next: collect -> represent -> policy -> collect."""
         c, s = self.counters, self.session
-        if self.alt.mode == "stepping":  # one long collection stage: updates happen per env step
+        if self._per_step():  # one long collection stage: updates happen per env step
             return
         row = {"cycle": c["cycle"], "stage": STAGE_NAMES[c["stage"]], "step": c["step"],
                "transitions": len(self.replay)}
@@ -172,6 +175,15 @@ class AlternatingTrainer:
             guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
             row.update(updates=c["stage_updates"], **means, **guard)
         s.logger.log("stages", c["frame"], row)
+        if self.alt.mode == "initial" and c["stage"] == REPRESENT:  # pretrained once: freeze for good
+            if hasattr(self.agent, "sync_momentum"):
+                self.agent.sync_momentum()
+            self.agent.set_encoder_trainable(False)
+            c["stage"], c["cycle"], c["collect_until"] = COLLECT, c["cycle"] + 1, self.cfg.frames
+            c["stage_updates"] = c["position"] = c["epoch"] = c["epoch_loss_count"] = 0
+            c["epoch_loss_sum"], c["prev_epoch_loss"] = 0.0, math.inf
+            self.sums.clear()
+            return
         c["stage"] = (c["stage"] + 1) % 3
         c["stage_updates"] = c["position"] = c["epoch"] = c["epoch_loss_count"] = 0
         c["epoch_loss_sum"], c["prev_epoch_loss"] = 0.0, math.inf
@@ -259,9 +271,14 @@ class AlternatingTrainer:
                 self.save()
             if s.stop.requested:
                 return False
-            if self.alt.mode == "stepping" and c["frame"] < cfg.frames:  # greedy: the policy moves only in
+            if self._per_step() and c["frame"] < cfg.frames:  # greedy: the policy moves only in
                 s.evaluate_if_due(self.agent, self.eval_env)  # policy stages, so it is evaluated after them
         return True
+
+    def _per_step(self) -> bool:
+        """Updates per env step now: stepping decoupling always, initial decoupling after its one
+        representation stage (cycle >= 1)."""
+        return self.alt.mode == "stepping" or (self.alt.mode == "initial" and self.counters["cycle"] >= 1)
 
     def _run_episode(self) -> None:
         s, c, cfg = self.session, self.counters, self.cfg
@@ -274,7 +291,7 @@ class AlternatingTrainer:
             total, length = total + reward, length + 1
             if self.guard is not None:
                 self.guard.observe_reward(reward)
-            if self.alt.mode == "stepping":
+            if self._per_step():
                 self._stepping_updates(updates)
         c["episode"] += 1
         means = {k: float(np.mean(v)) for k, v in updates.items()}
@@ -283,19 +300,22 @@ class AlternatingTrainer:
                                            "episode_length": length, "fps": s.fps(), **means, **guard})
 
     def _stepping_updates(self, updates: dict[str, list]) -> None:
-        """Stepping decoupling: encoder by its objectives, then the policy on the frozen encoder, per step."""
+        """Per env step. Stepping decoupling: the encoder by its objectives, then the policy on the frozen
+        encoder; initial decoupling (after its one representation stage): the policy only."""
         c, cfg = self.counters, self.cfg
         batch_size = self.alt.batch_size or cfg.agent.batch_size
         if (c["frame"] < cfg.seed_frames or c["step"] % cfg.update_every_steps
                 or len(self.replay) < max(batch_size, cfg.agent.batch_size)):
             return
         for _ in range(cfg.updates_per_step):
-            self.agent.set_encoder_trainable(True)
-            metrics = self.agent.representation_update(self.replay.sample(batch_size), c["step"])
-            self.agent.set_encoder_trainable(False)
+            metrics = {}
+            if self.alt.mode == "stepping":  # initial decoupling: the encoder stays as pretrained
+                self.agent.set_encoder_trainable(True)
+                metrics = self.agent.representation_update(self.replay.sample(batch_size), c["step"])
+                self.agent.set_encoder_trainable(False)
+                c["rep_updates"] += 1
             metrics = {**metrics, **self.agent.update(self.replay.sample(cfg.agent.batch_size), c["step"])}
             self.session.check(metrics)
-            c["rep_updates"] += 1
             c["policy_updates"] += 1
             for key, value in metrics.items():
                 updates[key].append(value)
