@@ -206,3 +206,20 @@ def test_drq_target_is_the_mean_over_k_views_and_loss_the_mean_over_m():
         loss = 0.5 * (F.huber_loss(q_real, expected) + F.huber_loss(q_blank, expected))
     torch.testing.assert_close(agent._target_q(batch), expected)
     assert agent.update(batch, step=0)["critic/loss"] == pytest.approx(loss.item(), rel=1e-5)
+
+
+def test_oscillation_indicator_reads_the_encoders_td_gradient_before_clipping():
+    # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's gradient
+    from visrep.analysis.oscillation import last_conv_weight
+
+    _, _, agent = build(["agent.oscillation_window=2", "agent.grad_clip=1e-6"])  # clipping must not change it
+    weight, grads = last_conv_weight(agent.encoder), []
+    seen = weight.register_hook(lambda g: grads.append(g.detach().clone()))
+    first = agent.update(random_batch(seed=1), step=0)
+    second = agent.update(random_batch(seed=2), step=1)
+    seen.remove()
+    assert "diagnostics/oscillation" not in first and len(grads) == 2
+    expected = (grads[0].norm() + grads[1].norm()) / (grads[0] + grads[1]).norm()
+    assert second["diagnostics/oscillation"] == pytest.approx(expected.item(), rel=1e-5)
+    _, _, plain = build()
+    assert "diagnostics/oscillation" not in plain.update(random_batch(seed=1), step=0)  # off by default

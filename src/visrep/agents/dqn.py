@@ -21,6 +21,7 @@ from visrep import accel
 from visrep.agents.networks import adam, evaluating, mlp
 from visrep.agents.sac import AGENT_AUGMENTS, _repeat, agent_augment, critic_views, optimizer_params
 from visrep.agents.targets import soft_update_, td_target
+from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.types import Batch
@@ -55,9 +56,11 @@ class DQNConfig:
     svea_augment: str = "conv"
     aux_weight: float = 1.0  # weight of the objective's loss (CURL, DeepMDP) added to the TD loss
     grad_clip: float = 10.0  # 0: off
+    oscillation_window: int = 0  # > 0: the AIC study's oscillation indicator of the encoder's last conv over T updates
 
     def __post_init__(self):
         check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth"))
+        check_sizes(self, "agent", ("oscillation_window",), minimum=0)
         if self.k_target < 1 or self.m_q < 1 or self.target_update_every < 1:
             raise ConfigError("agent.k_target, agent.m_q and agent.target_update_every must be >= 1")
         if not 0.0 < self.target_tau <= 1.0:
@@ -129,6 +132,7 @@ class DQN:
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad) if cfg.svea else None
+        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.updates = 0
 
     def set_encoder_trainable(self, trainable: bool) -> None:
@@ -171,7 +175,7 @@ class DQN:
             with autocast(self.device, self.precision):
                 aux_loss, metrics = self.objective.loss(self.encoder, self._objective_batch(batch), z=z[:len(batch)])
             loss = loss + self.cfg.aux_weight * aux_loss
-        self._step(loss)
+        metrics.update(self._step(loss))
         self.updates += 1
         if self.updates % self.cfg.target_update_every == 0:
             soft_update_(self.q_target, self.q, self.cfg.target_tau)
@@ -196,12 +200,14 @@ class DQN:
         """The batch objectives read: discrete actions as one-hot float rows (B, A), as Box actions."""
         return replace(batch, action=F.one_hot(batch.action.long().view(-1), self.num_actions).float())
 
-    def _step(self, loss: Tensor) -> None:
+    def _step(self, loss: Tensor) -> dict[str, float]:
+        """Backward and step; returns the oscillation indicator's metric (of the gradient before clipping)."""
         optimizers = [opt for opt in (self.q_opt, self.objective_opt) if opt is not None]
         check_finite(loss.item(), "critic/loss", "a DQN update")  # before backward: no non-finite gradient
         for opt in optimizers:
             opt.zero_grad(set_to_none=True)
         loss.backward(inputs=optimizer_params(optimizers))
+        oscillation = self.oscillation()
         if self.cfg.grad_clip > 0:
             for opt in optimizers:
                 torch.nn.utils.clip_grad_norm_(optimizer_params([opt]), self.cfg.grad_clip)
@@ -209,6 +215,7 @@ class DQN:
             opt.step()
         if self.objective is not None:
             self.objective.after_update(self.encoder)
+        return oscillation
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> dict[str, nn.Module]:
