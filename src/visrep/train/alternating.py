@@ -175,29 +175,22 @@ class AlternatingTrainer:
             guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
             row.update(updates=c["stage_updates"], **means, **guard)
         s.logger.log("stages", c["frame"], row)
-        if self.alt.mode == "initial" and c["stage"] == REPRESENT:  # pretrained once: freeze for good
-            if hasattr(self.agent, "sync_momentum"):
-                self.agent.sync_momentum()
-            self.agent.set_encoder_trainable(False)
-            c["stage"], c["cycle"], c["collect_until"] = COLLECT, c["cycle"] + 1, self.cfg.frames
-            c["stage_updates"] = c["position"] = c["epoch"] = c["epoch_loss_count"] = 0
-            c["epoch_loss_sum"], c["prev_epoch_loss"] = 0.0, math.inf
-            self.sums.clear()
-            return
-        c["stage"] = (c["stage"] + 1) % 3
+        initial_done = self.alt.mode == "initial" and c["stage"] == REPRESENT  # pretrained once: frozen for good
+        c["stage"] = COLLECT if initial_done else (c["stage"] + 1) % 3
         c["stage_updates"] = c["position"] = c["epoch"] = c["epoch_loss_count"] = 0
         c["epoch_loss_sum"], c["prev_epoch_loss"] = 0.0, math.inf
         self.sums.clear()
         if c["stage"] == REPRESENT:
             self.agent.set_encoder_trainable(True)
             self.order = self.replay.epoch_indices(self.rng)
-        elif c["stage"] == POLICY:
+            return
+        if c["stage"] == POLICY or initial_done:
             if hasattr(self.agent, "sync_momentum"):
                 self.agent.sync_momentum()
             self.agent.set_encoder_trainable(False)  # the policy stage must not move the encoder (Alg. 1 l. 13)
-        else:  # collection acts with the frozen encoder of the policy just trained
+        if c["stage"] == COLLECT:  # collection acts with the frozen encoder of the policy just trained
             c["cycle"] += 1
-            c["collect_until"] = c["frame"] + self.alt.collect_frames
+            c["collect_until"] = self.cfg.frames if initial_done else c["frame"] + self.alt.collect_frames
 
     def _update_done(self, metrics: dict) -> bool:
         """Finite check, running means, periodic checkpoint; True when the loop must stop now."""
