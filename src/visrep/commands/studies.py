@@ -8,7 +8,7 @@ from __future__ import annotations
 KINDS = ("expert", "collect", "pretrain", "sweep")
 
 _CURL_TASKS = ("cartpole_swingup", "reacher_easy", "walker_walk", "cheetah_run", "finger_spin", "ball_in_cup_catch")
-_VIZDOOM = ("dqn", "drq", "curl", "svea", "deepmdp")
+_VIZDOOM = ("dqn", "dqn-conv4", "drq", "curl", "svea", "deepmdp", "aic-dqn")
 _SSL = ("byol", "simclr", "vicreg")
 _AIC_FIG6 = ("aic", "aic-no-trans", "sac-aux", "deepmdp", "dbc")
 _CARRACING_PRETRAIN = ("vae", "vae-frameskip", "infomax", "infomax-action")
@@ -97,9 +97,12 @@ STUDIES: dict[str, dict] = {
                   "overrides": []},
     },
     "vizdoom/table1": {
-        "about": "AIC study Table 1 baselines on the VizDoom medikit task (DQN, DrQ, CURL, SVEA, DeepMDP)",
-        "report": ["--stats"],
-        "quick": {"presets": [f"vizdoom/medikit-{m}-quick" for m in _VIZDOOM], "seeds": "1-3", "overrides": []},
+        "about": "AIC study Table 1 on the VizDoom medikit task: DQN (ResNet-18 and Conv-4), DrQ, CURL, SVEA, "
+                 "DeepMDP and AIC on DQN; return and survival time over the final evaluation's episodes",
+        "report": ["--stats", "--vizdoom-table"],
+        # quick: ResNet-18 at quarter width (the presets), 40k frames, 10 episodes per evaluation
+        "quick": {"presets": [f"vizdoom/medikit-{m}-quick" for m in _VIZDOOM], "seeds": "1-2",
+                  "overrides": ["eval_episodes=10"]},
         "paper": {"presets": [f"vizdoom/medikit-{m}" for m in _VIZDOOM], "seeds": "1-5", "overrides": []},
     },
     # the AIC study's figures on the driving task that runs here (highway-env; its CARLA runs need a
