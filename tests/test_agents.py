@@ -294,3 +294,19 @@ def test_the_joint_step_with_an_objective_is_the_shared_objective_step(monkeypat
     metrics = agent.update(tiny_batch(), step=1)
     assert len(calls) == 1 and calls[0] == pytest.approx(metrics["critic/loss"])
     assert metrics["critic/total_loss"] > metrics["critic/loss"]  # the objective's loss is added to the critic's
+
+
+def test_drqv2_oscillation_indicator_reads_the_critics_encoder_gradient():
+    # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's critic gradient
+    from visrep.analysis.oscillation import last_conv_weight
+
+    agent = drqv2(oscillation_window=2)
+    weight, grads = last_conv_weight(agent.encoder), []
+    seen = weight.register_hook(lambda g: grads.append(g.detach().clone()))
+    first = agent.update(pixel_batch(), step=10)
+    second = agent.update(pixel_batch(), step=11)
+    seen.remove()
+    assert "diagnostics/oscillation" not in first and len(grads) == 2  # the actor's loss sends it none
+    expected = (grads[0].norm() + grads[1].norm()) / (grads[0] + grads[1]).norm()
+    assert second["diagnostics/oscillation"] == pytest.approx(expected.item(), rel=1e-5)
+    assert "diagnostics/oscillation" not in drqv2().update(pixel_batch(), step=10)  # off by default

@@ -335,3 +335,38 @@ def test_bf16_channels_last_pixel_update_tracks_fp32():
     for key, value in runs["fp32"].items():
         if "loss" in key:
             assert abs(runs["bf16"][key] - value) <= 0.05 * abs(value) + 0.05, (key, runs["bf16"][key], value)
+
+
+def test_oscillation_indicator_reads_the_encoders_gradient_per_minibatch_before_clipping():
+    # agent.oscillation_window=2 with two minibatch steps per update: (|g1| + |g2|) / |g1 + g2| of the
+    # last conv's gradient, unchanged by clipping at 1e-6; silent when off and when the encoder is frozen
+    from visrep.analysis.oscillation import last_conv_weight
+
+    space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
+    frames = np.random.default_rng(1).integers(0, 255, (4, 4, 96, 96), dtype=np.uint8)
+
+    def run(cfg: PPOConfig, frozen: bool = False):
+        encoder = make_conv6(Conv6Config(), (4, 96, 96))
+        if frozen:
+            freeze_(encoder)
+        agent = make_ppo(cfg, encoder, (4, 96, 96), space, "cpu")
+        buffer = RolloutBuffer(4, agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype)
+        stored = [agent.store(frame) for frame in frames]  # frames, or a frozen encoder's features
+        for t in range(4):
+            _, sample, log_prob = agent.explore(stored[t])
+            buffer.add(stored[t], sample, log_prob, float(t), False, False, stored[(t + 1) % 4])
+        weight, grads = last_conv_weight(agent.encoder), []
+        seen = weight.register_hook(lambda g: grads.append(g.detach().clone())) if not frozen else None
+        metrics = agent.update(buffer.tensors(), step=4)
+        if seen is not None:
+            seen.remove()
+        return metrics, grads
+
+    metrics, grads = run(PPOConfig(epochs=1, batch_size=2, oscillation_window=2, max_grad_norm=1e-6))
+    assert len(grads) == 2
+    expected = (grads[0].norm() + grads[1].norm()) / (grads[0] + grads[1]).norm()
+    assert metrics["diagnostics/oscillation"] == pytest.approx(expected.item(), rel=1e-5)
+    assert "diagnostics/oscillation" not in run(PPOConfig(epochs=1, batch_size=2))[0]
+    assert "diagnostics/oscillation" not in run(PPOConfig(epochs=1, batch_size=2, oscillation_window=2), True)[0]
+    with pytest.raises(ValueError, match="oscillation_window"):
+        PPOConfig(oscillation_window=-1)

@@ -8,6 +8,7 @@ only the critic and its head have targets. n-step returns come from the replay b
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,7 @@ from visrep import accel
 from visrep.agents.networks import TwinQ, adam, evaluating, mlp
 from visrep.agents.sac import AGENT_AUGMENTS, agent_augment, optimizer_params
 from visrep.agents.targets import soft_update_, td_target
+from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import check_finite, check_sizes
 from visrep.types import Batch
@@ -40,9 +42,11 @@ class DrQv2Config:
     std_clip: float = 0.3
     augment: str = "shift"
     augment_pad: int = 4
+    oscillation_window: int = 0  # > 0: the AIC study's oscillation indicator of the encoder's last conv over T updates
 
     def __post_init__(self):
         check_sizes(self, "agent", ("batch_size", "hidden_dim", "hidden_depth"))
+        check_sizes(self, "agent", ("oscillation_window",), minimum=0)
         if self.augment not in AGENT_AUGMENTS:
             raise ValueError(f"agent.augment={self.augment!r}; choose one of: {', '.join(AGENT_AUGMENTS)}")
 
@@ -93,6 +97,8 @@ class DrQv2:
         self.critic_opt = adam(list(self.critic.parameters()) + list(self.encoder.parameters()), lr=cfg.lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
+        # the critic loss trains the encoder: the indicator reads that gradient ({} while frozen)
+        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
 
     def set_encoder_trainable(self, trainable: bool) -> None:
         """Freeze or unfreeze the encoder (trunk and head) between stages; ``requires_grad``, train /
@@ -134,7 +140,7 @@ class DrQv2:
             h = self._trunk(self.aug(batch.obs))
         q1, q2 = self._q(self.critic, self.encoder.head, h, batch.action)
         critic_loss = ((q1 - target_q) ** 2).mean() + ((q2 - target_q) ** 2).mean()
-        _step(self.critic_opt, critic_loss, "critic/loss")
+        oscillation = _step(self.critic_opt, critic_loss, "critic/loss", self.oscillation)
         h = h.detach()  # actor must not train the encoder
         with autocast(self.device, self.precision):
             action = clipped_noise_action(self.actor(h), std, self.cfg.std_clip)
@@ -144,7 +150,8 @@ class DrQv2:
         soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
         soft_update_(self.head_target, self.encoder.head, self.cfg.critic_tau)
         return {"critic/loss": critic_loss.item(), "critic/q": q1.mean().item(),
-                "critic/target_q": target_q.mean().item(), "actor/loss": actor_loss.item(), "actor/std": std}
+                "critic/target_q": target_q.mean().item(), "actor/loss": actor_loss.item(), "actor/std": std,
+                **oscillation}
 
     def parts(self) -> dict[str, nn.Module]:
         return {"encoder": self.encoder, "actor": self.actor, "critic": self.critic}
@@ -162,13 +169,17 @@ class DrQv2:
             getattr(self, key).load_state_dict(value)
 
 
-def _step(opt: torch.optim.Optimizer, loss: Tensor, name: str) -> None:
+def _step(opt: torch.optim.Optimizer, loss: Tensor, name: str,
+          after_backward: Callable[[], dict[str, float]] = dict) -> dict[str, float]:
     """One step of ``opt`` on ``loss``; gradients are computed for ``opt``'s parameters only (the
-    actor loss runs through the critic, whose weight gradients it must not pay for)."""
+    actor loss runs through the critic, whose weight gradients it must not pay for). Returns what
+    ``after_backward`` (called between backward and the step: the oscillation indicator) returns."""
     check_finite(loss.item(), name, "a DrQ-v2 update")  # before backward: no non-finite gradient reaches a weight
     opt.zero_grad(set_to_none=True)
     loss.backward(inputs=optimizer_params([opt]))
+    metrics = after_backward()
     opt.step()
+    return metrics
 
 
 def make_drqv2(cfg: DrQv2Config, encoder: nn.Module, obs_shape: tuple, action_space, device,

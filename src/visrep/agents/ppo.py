@@ -28,6 +28,7 @@ from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate:
     ppo_loss,
 )
 from visrep.agents.targets import gae
+from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.types import Batch
 from visrep.utils import autocast
@@ -53,11 +54,14 @@ class PPOConfig:
     value_loss: Literal["smooth_l1", "mse"] = "smooth_l1"
     normalize_advantage: bool = False
     aux_weight: float = 1.0  # weight of an objective's loss added to the PPO loss (joint paradigm)
+    oscillation_window: int = 0  # > 0: the AIC study's oscillation indicator (last conv, T minibatch steps)
 
     def __post_init__(self) -> None:
         for key in ("rollout_steps", "epochs", "batch_size", "hidden_dim"):
             if getattr(self, key) < 1:
                 raise ValueError(f"agent.{key}={getattr(self, key)} must be >= 1")
+        if self.oscillation_window < 0:
+            raise ValueError(f"agent.oscillation_window={self.oscillation_window} must be >= 0 (0: off)")
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"agent.gae_lambda={self.gae_lambda} must be in [0, 1]")
 
@@ -117,6 +121,8 @@ class PPOAgent:
         self.objective_optimizer = (
             self.objective.make_optimizer() if self.objective is not None else None
         )
+        # a frozen encoder has no gradient: the indicator stays silent ({})
+        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
 
     # ------------------------------------------------------------ acting
     def _obs_tensor(self, obs: np.ndarray | Tensor) -> Tensor:
@@ -223,21 +229,24 @@ class PPOAgent:
         if cfg.normalize_advantage:
             advantage = normalized_advantage(advantage)
         totals: dict[str, float] = {}
+        oscillation: dict[str, float] = {}
         n_batches = 0
         was_training = self.encoder.training
         self.encoder.train(not self.frozen)
         try:
             for _ in range(cfg.epochs):
                 for idx in torch.randperm(len(advantage)).split(cfg.batch_size):
-                    metrics = self._minibatch(
+                    metrics, indicator = self._minibatch(
                         rollout, idx, advantage[idx.to(self.device)], target[idx.to(self.device)]
                     )
+                    # a step function of the minibatch steps: the last completed block's value, not a mean
+                    oscillation |= indicator
                     for key, value in metrics.items():
                         totals[key] = totals.get(key, 0.0) + value
                     n_batches += 1
         finally:
             self.encoder.train(was_training)
-        out = {k: v / n_batches for k, v in totals.items()}
+        out = {k: v / n_batches for k, v in totals.items()} | oscillation
         out["ppo/value_target"] = float(target.mean())
         out["ppo/advantage"] = float(advantage.mean())
         return out
@@ -260,7 +269,8 @@ class PPOAgent:
 
     def _minibatch(
         self, rollout: dict[str, Tensor], idx: Tensor, advantage: Tensor, target: Tensor
-    ) -> dict[str, float]:
+    ) -> tuple[dict[str, float], dict[str, float]]:
+        """One minibatch step: its metrics, and the oscillation indicator's ({} until a block is complete)."""
         cfg = self.cfg
         stored = rollout["obs"][idx].to(self.device)
         action = rollout["action"][idx].to(self.device)
@@ -281,6 +291,7 @@ class PPOAgent:
         if self.objective_optimizer is not None:
             self.objective_optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        oscillation = self.oscillation()  # of the gradient before clipping, as the other agents
         if cfg.max_grad_norm > 0:
             nn.utils.clip_grad_norm_(
                 [p for g in self.optimizer.param_groups for p in g["params"]], cfg.max_grad_norm
@@ -294,7 +305,7 @@ class PPOAgent:
             "ppo/loss": loss.item(),
             **metrics,
             **({} if self.discrete else self.policy_summary(z)),
-        }
+        }, oscillation
 
     def log_prob_entropy(self, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         """Log-probability of stored ``action`` and the policy entropy at ``z``: both (B,)."""

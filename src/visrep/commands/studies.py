@@ -11,6 +11,7 @@ _CURL_TASKS = ("cartpole_swingup", "reacher_easy", "walker_walk", "cheetah_run",
 _VIZDOOM = ("dqn", "dqn-conv4", "drq", "curl", "svea", "deepmdp", "aic-dqn")
 _SSL = ("byol", "simclr", "vicreg")
 _AIC_FIG6 = ("aic", "aic-no-trans", "sac-aux", "deepmdp", "dbc")
+_AIC_FIG8 = ("sac", "sac-aux", "aic")
 _CARRACING_PRETRAIN = ("vae", "vae-frameskip", "infomax", "infomax-action")
 
 
@@ -141,12 +142,14 @@ STUDIES: dict[str, dict] = {
                   "overrides": []},
     },
     "aic/fig8": {
-        "about": "AIC study Fig. 8 (heavy encoders) on highway-env: AIC and stepping decoupling with Conv-4 and "
-                 "ResNet-18",
-        "report": ["--stats"],
-        "quick": {"presets": [f"aic/highway-{m}{e}-quick" for m in ("aic", "stepping") for e in ("", "-resnet18")],
+        "about": "AIC study Fig. 8 (heavy encoders) on highway-env: SAC vs SAC + auxiliary vs AIC, each with Conv-4, "
+                 "VGG-11, ResNet-18 and ResNet-34 (quick: Conv-4 and quarter-width ResNet-18), the oscillation "
+                 "indicator recorded",
+        "report": ["--stats", "--oscillation"],
+        "quick": {"presets": [f"aic/highway-{m}{e}-quick" for m in _AIC_FIG8 for e in ("", "-resnet18")],
                   "seeds": "1-3", "overrides": []},
-        "paper": {"presets": [f"aic/highway-{m}{e}" for m in ("aic", "stepping") for e in ("", "-resnet18")],
+        "paper": {"presets": [f"aic/highway-{m}{e}" for m in _AIC_FIG8
+                              for e in ("", "-vgg11", "-resnet18", "-resnet34")],
                   "seeds": "1-5", "overrides": []},
     },
     "imitation/table1": {

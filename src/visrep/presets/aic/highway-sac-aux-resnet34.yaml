@@ -1,0 +1,3 @@
+description: "The Fig. 8 grid: aic/highway-sac-aux with the study's ResNet-34 encoder (flattened before the last pooling, 1024-d + LayerNorm), 200k frames"
+base: aic/highway-sac-aux
+encoder: {name: resnet, depth: 34, pool: before_last}
