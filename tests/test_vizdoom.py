@@ -132,3 +132,21 @@ def test_medikit_preset_trains_end_to_end_and_logs_survival(tmp_path, monkeypatc
     rows = list(csv.DictReader(open(next(tmp_path.rglob("eval.csv")))))
     assert rows and {"return_mean", "survival_mean", "survival_std", "survival_min", "survival_max"} <= set(rows[-1])
     assert 1 <= float(rows[-1]["survival_mean"]) <= 50  # at most 200 tics / frame skip 4
+
+
+def test_bench_replay_bytes_store_each_frame_once():
+    # the replay figure of `visrep bench vizdoom`: one 3x84x84 frame plus the slot's metadata (int64
+    # action and episode start, float32 reward, three flags), against 2 x 3 stacked frames stored naively
+    pytest.importorskip("vizdoom")
+    from visrep.bench.vizdoom import replay_bytes
+    from visrep.envs.vizdoom import make_vizdoom
+
+    env = make_vizdoom(VizDoomConfig(), seed=0)
+    try:
+        result = replay_bytes(env, capacity=64)
+    finally:
+        env.close()
+    assert result["frame_bytes"] == 3 * 84 * 84
+    assert result["replay_bytes_per_transition"] == 3 * 84 * 84 + 8 + 8 + 4 + 3
+    assert result["naive_stacked_bytes_per_transition"] == 6 * 3 * 84 * 84 + 4 + 4 + 1
+    assert result["replay_vs_naive"] == pytest.approx(result["replay_bytes_per_transition"] / (6 * 21168 + 9))

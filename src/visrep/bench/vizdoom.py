@@ -1,6 +1,7 @@
 """ViZDoom medikit speed: env steps/s with and without rendering at the training resolution, and the
 DQN update with ResNet-18 in bf16 + channels_last against fp32 (docs/methods/dqn.md).
 
+Also the replay's bytes per transition against one frame (frames stored once, stacks rebuilt).
 ``visrep bench vizdoom --json [--batch-size 16 --steps 512]``. One process, every figure side by side;
 each rate is the best of ``repeats`` rounds (a shared VM's slow round says more about the neighbours).
 "Without rendering" is ``env.step`` alone (the game still draws the last tic of each step: that frame is
@@ -37,9 +38,26 @@ def env_rates(steps: int, repeats: int) -> dict[str, float]:
                     env.reset()
             best = max(best, steps / (time.perf_counter() - start))
         rates["env_steps_per_s_render" if render else "env_steps_per_s"] = best
+    rates.update(replay_bytes(env))
     env.close()
     rates["env_frames_per_s"] = rates["env_steps_per_s"] * cfg.action_repeat
     return rates
+
+
+def replay_bytes(env, capacity: int = 4096) -> dict[str, float]:
+    """Replay bytes per transition for this env (as ``build_replay`` sizes it: each frame stored once,
+    stacks rebuilt at sampling), against one frame and against storing obs and next_obs stacks."""
+    from visrep.config import load
+    from visrep.data.replay import naive_bytes_per_transition
+    from visrep.train.builders import build_replay
+
+    buffer = build_replay(load("vizdoom/medikit-dqn", [f"replay.capacity={capacity}"]), env)
+    frame = float(np.prod(buffer.frame_shape) * buffer.frame_dtype.itemsize)
+    per_transition = buffer.bytes_per_transition
+    naive = naive_bytes_per_transition(buffer.frame_shape, buffer.frame_stack, (1,))
+    return {"replay_bytes_per_transition": per_transition, "frame_bytes": frame,
+            "replay_bytes_per_transition_vs_frame": per_transition / frame,
+            "naive_stacked_bytes_per_transition": naive, "replay_vs_naive": per_transition / naive}
 
 
 def dqn_update_rates(batch_size: int, repeats: int) -> dict[str, float]:
