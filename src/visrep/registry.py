@@ -66,23 +66,28 @@ class Paradigm:
 
     ``run(cfg, run_dir, resume) -> dict`` (a summary with ``frame`` and, if it evaluated, ``eval``);
     ``sections``: names of ``SECTIONS`` rows every config of this paradigm holds (others appear in
-    a run's config.yaml only when its preset names them).
+    a run's config.yaml only when its preset names them). ``agents``: the ``agent.name`` values its loop
+    can drive (empty: any); a config pairing another agent with it is refused at load time.
     """
 
     run: str | Callable
     sections: tuple[str, ...] = ()
     description: str = ""
+    agents: tuple[str, ...] = ()
 
 
 PARADIGMS: dict[str, Paradigm] = {
     "off_policy": Paradigm("visrep.train.off_policy:run", ("replay",),
-                           "replay-buffer agents: SAC, DrQ, DrQ-v2, SAC+AE, CURL, SVEA"),
-    "on_policy": Paradigm("visrep.train.on_policy:run", (), "rollout agents: PPO, raw or on a frozen encoder"),
+                           "replay-buffer agents: SAC, DrQ, DrQ-v2, SAC+AE, CURL, SVEA",
+                           ("sac", "drqv2", "dqn", "aic", "aic_dqn")),
+    "on_policy": Paradigm("visrep.train.on_policy:run", (), "rollout agents: PPO, raw or on a frozen encoder",
+                          ("ppo",)),
     "alternating": Paradigm("visrep.train.alternating:run", ("replay", "alternate"),
                             "AIC greedy bootstrapping: ergodic representation epochs, frozen-encoder policy stage, "
-                            "collection; or stepping decoupling"),
+                            "collection; or stepping decoupling", ("aic", "aic_dqn")),
     "imitation": Paradigm("visrep.train.imitate:run", ("imitate",),
-                          "policies on expert demonstrations: BC, augmented end-to-end BC, VINN nearest neighbour"),
+                          "policies on expert demonstrations: BC, augmented end-to-end BC, VINN nearest neighbour",
+                          ("bc", "knn")),
 }
 
 # fixed config sections: name -> "module:ConfigClass" (always the same schema, unlike named sections)
@@ -105,13 +110,24 @@ def register(section: str, name: str, config_class: str | type, factory: str | C
 
 
 def register_paradigm(name: str, run: str | Callable, sections: tuple[str, ...] = (),
-                      description: str = "") -> None:
+                      description: str = "", agents: tuple[str, ...] = ()) -> None:
     """Add (or replace) a paradigm row: ``paradigm=<name>`` in a config then runs ``run``."""
     unknown = [s for s in sections if s not in SECTIONS]
     if unknown:
         raise ConfigError(f"paradigm '{name}' names unknown section '{unknown[0]}'; register it first "
                           f"(registry.register_section) or choose from: {', '.join(SECTIONS)}")
-    PARADIGMS[name] = Paradigm(run, tuple(sections), description)
+    PARADIGMS[name] = Paradigm(run, tuple(sections), description, tuple(agents))
+
+
+def check_agent(paradigm_name: str, agent_name: str) -> None:
+    """Refuse an ``agent.name`` the paradigm's loop cannot drive, naming the paradigm that can."""
+    allowed = paradigm(paradigm_name).agents
+    if not allowed or agent_name in allowed:
+        return
+    homes = [name for name, row in PARADIGMS.items() if agent_name in row.agents]
+    fix = f"set paradigm={' or paradigm='.join(homes)}" if homes else f"choose agent.name={' or '.join(allowed)}"
+    raise ConfigError(f"agent.name={agent_name} does not run in paradigm={paradigm_name} (its agents: "
+                      f"{', '.join(allowed)}); {fix}")
 
 
 def register_section(name: str, config_class: str | type) -> None:

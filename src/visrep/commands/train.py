@@ -25,6 +25,7 @@ def main(args: argparse.Namespace) -> int:
         if "=" in args.preset:  # `visrep train seed=3`: no preset, only overrides
             args.overrides, args.preset = [args.preset, *args.overrides], "quick"
         cfg = config.load(args.preset, args.overrides)
+        registry.check_agent(cfg.paradigm, cfg.agent.name)  # before a run dir exists
         run_dir = rundir.create_run_dir(cfg, ["visrep", "train", *sys.argv[2:]])
     print(f"run dir: {run_dir}", file=sys.stderr)
     result = run(cfg, run_dir, resume=bool(args.resume))
@@ -35,5 +36,6 @@ def main(args: argparse.Namespace) -> int:
 
 def run(cfg: config.Config, run_dir: Path, resume: bool = False) -> dict:
     """Run ``cfg``'s paradigm (a row of ``registry.PARADIGMS``) in ``run_dir``."""
+    registry.check_agent(cfg.paradigm, cfg.agent.name)
     return registry.resolve(registry.paradigm(cfg.paradigm).run)(cfg, run_dir, resume=resume)
 
