@@ -8,8 +8,7 @@ from __future__ import annotations
 KINDS = ("expert", "collect", "pretrain", "sweep")
 
 _CURL_TASKS = ("cartpole_swingup", "reacher_easy", "walker_walk", "cheetah_run", "finger_spin", "ball_in_cup_catch")
-_VIZDOOM = ("dqn", "dqn-conv4", "drq", "curl", "svea", "deepmdp", "aic-dqn")
-_VIZDOOM_QUICK = ("dqn", "dqn-conv4", "drq", "aic-dqn")
+_VIZDOOM = ("dqn", "dqn-conv4", "drq", "aic-dqn", "deepmdp", "curl", "svea")
 _SSL = ("byol", "simclr", "vicreg")
 _AIC_FIG6 = ("aic", "aic-no-trans", "sac-aux", "deepmdp", "dbc")
 _AIC_FIG8 = ("sac", "sac-aux", "aic")
@@ -102,10 +101,8 @@ STUDIES: dict[str, dict] = {
         "about": "AIC study Table 1 on the VizDoom medikit task: DQN (ResNet-18 and Conv-4), DrQ, CURL, SVEA, "
                  "DeepMDP and AIC on DQN; return and survival time over the final evaluation's episodes",
         "report": ["--stats", "--vizdoom-table"],
-        # quick: the learning check (DQN with ResNet-18 at quarter width and with Conv-4, DrQ, AIC on
-        # DQN), 40k frames, 10 episodes per evaluation; the CURL / SVEA / DeepMDP quick presets run the same
-        # way (visrep sweep) but do not fit this CPU budget beside them (docs/results.md)
-        "quick": {"presets": [f"vizdoom/medikit-{m}-quick" for m in _VIZDOOM_QUICK], "seeds": "1-2",
+        # quick: ResNet-18 at quarter width (the presets), 40k frames, 10 episodes per evaluation
+        "quick": {"presets": [f"vizdoom/medikit-{m}-quick" for m in _VIZDOOM], "seeds": "1-2",
                   "overrides": ["eval_episodes=10"]},
         "paper": {"presets": [f"vizdoom/medikit-{m}" for m in _VIZDOOM], "seeds": "1-5", "overrides": []},
     },
