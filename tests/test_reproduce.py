@@ -136,3 +136,25 @@ def test_a_failed_stage_is_refused_in_one_line_on_the_rerun(tmp_path, monkeypatc
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "stage 'pretrain' failed on an earlier run" in err[0] and "--retry-failed" in err[0], err
     assert run_files(out) == before  # nothing ran: not the expert, not the failed stage
+
+
+def test_walker_divergence_ablations_change_one_thing_each_and_report_apart():
+    # issue 12: every stage is the diverging command with one change (the keys it names), under its own run name
+    spec = studies.STUDIES["dmc/walker-drq-divergence"]["quick"]
+    stages = {st["name"]: st for st in spec["stages"]}
+    base = dict(item.split("=", 1) for item in stages["baseline"]["overrides"])
+    assert base["agent.batch_size"] == "128" and base["agent.k_target"] == base["agent.m_q"] == "1"
+    names = set()
+    for name, st in stages.items():
+        items = dict(item.split("=", 1) for item in st["overrides"])
+        names.add(items.pop("run_name"))
+        if name in ("baseline", "drq-paper"):
+            continue
+        changed = {k for k in set(base) | set(items) if base.get(k) != items.get(k)} - {"run_name"}
+        assert changed and changed <= {"agent.encoder_tau", "agent.k_target", "agent.m_q", "agent.batch_size",
+                                       "agent.alpha_beta1", "env.render", "agent.critic_lr", "agent.actor_lr",
+                                       "agent.actor_update_every", "agent.critic_target_update_every",
+                                       "agent.critic_tau"}, (name, changed)
+        assert all(items[k] != base.get(k) for k in changed if k in items), name
+    assert len(names) == len(stages)  # one experiment per stage, never merged in the report
+    assert stages["encoder-tau"]["overrides"][-1] == "agent.encoder_tau=0.01"

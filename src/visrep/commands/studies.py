@@ -81,6 +81,40 @@ def transfer_walker(quick: bool) -> dict:
                        adapted("run", "stand"), adapted("run", "walk")]}
 
 
+def walker_drq_divergence(quick: bool) -> dict:
+    """Issue 12's ablations of the diverging DrQ run on walker_walk (docs/methods/sac.md, "Divergence
+    audit"): the recorded command from scratch, then one change at a time, every run with the
+    instruments on (``agent.diagnostics``); 100k frames each (the divergence began at ~30k)."""
+    base = ["frames=100000", "agent.batch_size=128", "agent.k_target=1", "agent.m_q=1", "precision=bf16",
+            "channels_last=true", "env.render=fast", "agent.diagnostics=true", "checkpoint_every_frames=10000"]
+    seeds = "1" if quick else "1-3"
+    changes = {
+        "encoder-tau": ["agent.encoder_tau=0.01"],  # DrQ's one tau for the whole critic, encoder included
+        "k2": ["agent.k_target=2"],
+        "k2-m2": ["agent.k_target=2", "agent.m_q=2"],
+        "batch256": ["agent.batch_size=256"],
+        "alpha-beta1": ["agent.alpha_beta1=0.9"],
+        "render-standard": ["env.render=standard"],
+        "lr": ["agent.critic_lr=5e-4", "agent.actor_lr=5e-4"],
+        "cadence": ["agent.actor_update_every=1", "agent.critic_target_update_every=1", "agent.critic_tau=0.005",
+                    "agent.encoder_tau=0.025"],
+    }
+
+    def changed(extra: list[str]) -> list[str]:
+        keys = {item.split("=")[0] for item in extra}
+        return [item for item in base if item.split("=")[0] not in keys] + extra
+
+    def named(name: str, items: list[str]) -> list[str]:  # one experiment per stage in the report
+        return [f"run_name=walker-drq-{name}", *items]
+
+    stages = [stage("baseline", "sweep", ["dmc/walker_walk-drq"], named("baseline", base), seeds)]
+    stages += [stage(name, "sweep", ["dmc/walker_walk-drq"], named(name, changed(extra)), seeds)
+               for name, extra in changes.items()]
+    stages.append(stage("drq-paper", "sweep", ["dmc/walker_walk-drq-paper"], named("drq-paper", ["frames=100000"]),
+                        seeds))
+    return {"stages": stages, "report_from": [st["name"] for st in stages]}
+
+
 # item -> description, report flags, and per scale: presets, seeds, overrides (one sweep) or stages
 STUDIES: dict[str, dict] = {
     "debug/augment": {
@@ -88,6 +122,16 @@ STUDIES: dict[str, dict] = {
         "report": ["--stats"],
         "quick": {"presets": ["debug"], "seeds": "1-3", "overrides": ["agent.augment=shift,none"]},
         "paper": {"presets": ["debug"], "seeds": "1-10", "overrides": ["agent.augment=shift,none", "frames=20000"]},
+    },
+    "dmc/walker-drq-divergence": {
+        "about": "issue 12's ablations of the DrQ critic that diverged on walker_walk (batch 128, K = M = 1, bf16, "
+                 "fast render): the recorded setting, then encoder tau, K, K and M, batch, temperature betas, "
+                 "render, learning rates, cadence one at a time, and DrQ's own setting; 100k frames each, the "
+                 "divergence instruments on (quick: 1 seed; paper: 3 seeds; 50k updates per run, ~4 h of both cores at "
+                 "the 3.3 updates/s measured on CPU: a GPU job)",
+        "report": ["--stats"],
+        "quick": walker_drq_divergence(quick=True),
+        "paper": walker_drq_divergence(quick=False),
     },
     "dmc/curl-table1": {
         "about": "pixel SAC vs DrQ on the six DMC tasks of CURL Table 1, normalised by scales.yaml",
