@@ -292,7 +292,8 @@ def test_a_dataset_of_another_task_or_image_size_is_refused_in_one_line(tmp_path
     assert main(["train", "imitation/fake-bc-debug", f"runs_dir={tmp_path}", *FAST]) == 2
     assert "imitate.dataset is empty" in capsys.readouterr().err
     assert main(["train", "imitation/fake-bc-debug", "agent.name=sac", *common]) == 2
-    assert "not agent.name=sac; choose agent.name=bc or knn" in capsys.readouterr().err
+    assert "agent.name=sac runs in paradigm=off_policy" in (err := capsys.readouterr().err)
+    assert "choose agent.name=bc or knn" in err
     demos = expert_demos(2)
     demos.meta["task"] = "walker_walk"
     cfg = config.load("imitation/fake-bc-debug")

@@ -67,7 +67,7 @@ class Paradigm:
     ``run(cfg, run_dir, resume) -> dict`` (a summary with ``frame`` and, if it evaluated, ``eval``);
     ``sections``: names of ``SECTIONS`` rows every config of this paradigm holds (others appear in
     a run's config.yaml only when its preset names them). ``agents``: the ``agent.name`` values its loop
-    can drive (empty: any); a config pairing another agent with it is refused at load time.
+    can drive (empty: any); ``visrep train`` refuses an agent another row lists.
     """
 
     run: str | Callable
@@ -120,14 +120,15 @@ def register_paradigm(name: str, run: str | Callable, sections: tuple[str, ...] 
 
 
 def check_agent(paradigm_name: str, agent_name: str) -> None:
-    """Refuse an ``agent.name`` the paradigm's loop cannot drive, naming the paradigm that can."""
+    """Refuse an ``agent.name`` that belongs to another paradigm's loop (a row's ``agents``), naming the
+    paradigm that runs it. An agent no row lists (one registered at run time) is let through."""
     allowed = paradigm(paradigm_name).agents
-    if not allowed or agent_name in allowed:
-        return
     homes = [name for name, row in PARADIGMS.items() if agent_name in row.agents]
-    fix = f"set paradigm={' or paradigm='.join(homes)}" if homes else f"choose agent.name={' or '.join(allowed)}"
-    raise ConfigError(f"agent.name={agent_name} does not run in paradigm={paradigm_name} (its agents: "
-                      f"{', '.join(allowed)}); {fix}")
+    if not allowed or agent_name in allowed or not homes:
+        return
+    raise ConfigError(f"agent.name={agent_name} runs in paradigm={' or paradigm='.join(homes)}, not in "
+                      f"paradigm={paradigm_name}; set paradigm={homes[0]}, or choose agent.name="
+                      f"{' or '.join(allowed)}")
 
 
 def register_section(name: str, config_class: str | type) -> None:
