@@ -30,6 +30,7 @@ from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate:
 from visrep.agents.targets import gae
 from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen
+from visrep.errors import check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -57,11 +58,8 @@ class PPOConfig:
     oscillation_window: int = 0  # > 0: the AIC study's oscillation indicator (last conv, T minibatch steps)
 
     def __post_init__(self) -> None:
-        for key in ("rollout_steps", "epochs", "batch_size", "hidden_dim"):
-            if getattr(self, key) < 1:
-                raise ValueError(f"agent.{key}={getattr(self, key)} must be >= 1")
-        if self.oscillation_window < 0:
-            raise ValueError(f"agent.oscillation_window={self.oscillation_window} must be >= 0 (0: off)")
+        check_sizes(self, "agent", ("rollout_steps", "epochs", "batch_size", "hidden_dim"))
+        check_sizes(self, "agent", ("oscillation_window",), minimum=0)
         if not 0.0 <= self.gae_lambda <= 1.0:
             raise ValueError(f"agent.gae_lambda={self.gae_lambda} must be in [0, 1]")
 
