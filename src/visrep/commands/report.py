@@ -29,6 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the AIC study's Figs. 1b / 8: eval return beside the oscillation indicator of each "
                              "run's encoder (recorded with agent.oscillation_window=T), with its mean over the run "
                              "and its last third per experiment: oscillation.png/.json/.md")
+    parser.add_argument("--divergence", action="store_true",
+                        help="value-based runs: the critic's health side by side (eval return, critic loss, Q "
+                             "against the Monte-Carlo return, alpha, gradient norms, Q / bound) with the loss's "
+                             "doubling time and the guard's onset per run: divergence.png/.json/.md")
     parser.add_argument("--stats", action="store_true",
                         help="rliable statistics over seeds (IQM, mean, median, optimality gap with bootstrap CIs, "
                              "IQM over frames, performance profiles, P(improvement)): stats_*.csv/.png")
@@ -91,6 +95,13 @@ def main(args: argparse.Namespace) -> int:
 
         png, _, osc_table = oscillation_report.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
         table += "\n" + osc_table
+        print(f"wrote {png}")
+    if args.divergence:  # analysis/divergence_report.py
+        from visrep.analysis import divergence_report
+        from visrep.analysis.curves import experiment_name
+
+        png, div_table = divergence_report.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
+        table += "\n" + div_table
         print(f"wrote {png}")
     if args.stats or args.html:  # analysis/stats.py, analysis/html.py
         from visrep.analysis.html import stats_and_html

@@ -129,7 +129,7 @@ STUDIES: dict[str, dict] = {
                  "render, learning rates, cadence one at a time, and DrQ's own setting; 100k frames each, the "
                  "divergence instruments on (quick: 1 seed; paper: 3 seeds; 50k updates per run, ~4 h of both cores at "
                  "the 3.3 updates/s measured on CPU: a GPU job)",
-        "report": ["--stats"],
+        "report": ["--stats", "--divergence"],
         "quick": walker_drq_divergence(quick=True),
         "paper": walker_drq_divergence(quick=False),
     },
