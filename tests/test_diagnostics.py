@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from visrep import config, rundir
-from visrep.agents.sac import SAC, SACConfig, grad_norm
+from visrep.agents.sac import SAC, SACConfig, feature_probe, grad_norm
 from visrep.data import ReplayBuffer
 from visrep.encoders.conv import ConvConfig, make_conv
 from visrep.train import off_policy
@@ -68,6 +68,55 @@ def test_diagnostics_z_norm_is_the_mean_feature_norm():
         z = sac._features(sac.encoder, b.obs)[1]  # augment none: the critic pass sees these features
     metrics = sac.update(b, step=1)
     assert metrics["diagnostics/z_norm"] == pytest.approx(z.norm(dim=-1).mean().item(), rel=1e-5)
+
+
+def test_feature_probe_by_hand():
+    # phi = relu(W x) of a one-hidden-layer MLP; x = [z, a]
+    net = torch.nn.Sequential(torch.nn.Linear(2, 2, bias=False), torch.nn.ReLU(), torch.nn.Linear(2, 1))
+    with torch.no_grad():
+        net[0].weight.copy_(torch.tensor([[1.0, 0.0], [0.0, 1.0]]))
+    z, a = torch.tensor([[3.0], [1.0]]), torch.tensor([[4.0], [-1.0]])  # phi: (3, 4) and (1, 0)
+    next_z, next_a = torch.tensor([[3.0], [-2.0]]), torch.tensor([[0.0], [5.0]])  # phi': (3, 0) and (0, 5)
+    probe = feature_probe(net, z, a, next_z, next_a)
+    assert probe["diagnostics/feature_dot"] == pytest.approx((9.0 + 0.0) / 2)
+    assert probe["diagnostics/feature_cos"] == pytest.approx((9.0 / (5 * 3) + 0.0) / 2)
+    assert probe["diagnostics/z_cos_next"] == pytest.approx((1.0 - 1.0) / 2)  # 1-d z: signs only
+
+
+def test_feature_probe_in_the_update_reads_the_online_views_of_s_and_s_next(monkeypatch):
+    from visrep.agents import sac as sac_module
+
+    sac, b, seen = agent(diagnostics=True), batch(), {}
+    with torch.no_grad():  # augment none: the critic pass and the target's online pass see these, before the step
+        z, next_z = sac._features(sac.encoder, b.obs)[1], sac._features(sac.encoder, b.next_obs)[1]
+        q1 = [p.clone() for p in sac.critic.q1.parameters()]
+
+    def recording(q_net, *args, **kwargs):
+        seen.update(args=args, weights=[p.clone() for p in q_net.parameters()])
+        return feature_probe(q_net, *args, **kwargs)
+
+    monkeypatch.setattr(sac_module, "feature_probe", recording)
+    metrics = sac.update(b, step=1)
+    got_z, got_a, got_next_z, got_next_a = seen["args"][:4]
+    assert torch.allclose(got_z, z, atol=1e-6) and torch.equal(got_a, b.action)
+    assert torch.allclose(got_next_z, next_z, atol=1e-6)
+    assert got_next_a.shape == (8, 2) and got_next_a.abs().max() <= 1  # a' ~ pi(s'), squashed
+    assert all(torch.equal(a, w) for a, w in zip(q1, seen["weights"]))  # the critic before its step
+    by_hand = feature_probe(_with(sac.critic.q1, q1), z, b.action, next_z, got_next_a)  # the pre-step Q1
+    assert metrics["diagnostics/feature_dot"] == pytest.approx(by_hand["diagnostics/feature_dot"], rel=1e-4)
+    same = Batch(obs=b.obs, action=b.action, reward=b.reward, discount=b.discount, next_obs=b.obs.clone())
+    assert sac.update(same, step=2)["diagnostics/z_cos_next"] == pytest.approx(1.0, abs=1e-5)  # s' = s
+
+
+def _with(net: torch.nn.Sequential, params: list) -> torch.nn.Sequential:
+    """A copy of ``net`` holding ``params``."""
+    import copy
+
+    clone = copy.deepcopy(net)
+    with torch.no_grad():
+        for p, v in zip(clone.parameters(), params):
+            p.copy_(v)
+    return clone
 
 
 def test_diagnostics_off_adds_nothing_and_on_changes_no_weight():

@@ -15,7 +15,7 @@ from visrep.cli import main
 from visrep.errors import ConfigError
 
 HEADER = ("frame,episode,episode_return,critic/loss,critic/q,alpha/value,diagnostics/q_bound_ratio,"
-          "diagnostics/divergence,diagnostics/critic_grad_norm,diagnostics/encoder_grad_norm")
+          "diagnostics/divergence,diagnostics/critic_grad_norm,diagnostics/encoder_grad_norm,diagnostics/feature_dot")
 
 
 def write_run(root: Path, name: str, seed: int, losses: list[float], returns: list[float],
@@ -26,8 +26,8 @@ def write_run(root: Path, name: str, seed: int, losses: list[float], returns: li
     run.mkdir(parents=True)
     (run / "config.yaml").write_text(f"run_name: {name}\nseed: {seed}\n")
     flags = flags or [0] * len(losses)
-    rows = [HEADER, "500,1,3.0,,,,,,,"]
-    rows += [f"{1000 * (i + 1)},{i + 2},5.0,{loss},{2.0 * (i + 1)},0.1,{0.01 * (i + 1)},{flag},1.0,0.5"
+    rows = [HEADER, "500,1,3.0,,,,,,,,"]
+    rows += [f"{1000 * (i + 1)},{i + 2},5.0,{loss},{2.0 * (i + 1)},0.1,{0.01 * (i + 1)},{flag},1.0,0.5,{3.0 * (i + 1)}"
              for i, (loss, flag) in enumerate(zip(losses, flags))]
     (run / "train.csv").write_text("\n".join(rows) + "\n")
     (run / "eval.csv").write_text("frame,step,return_mean\n" + "".join(
@@ -59,6 +59,7 @@ def test_summary_of_a_diverging_run(tmp_path):
     assert s["final_q_minus_mc"] == pytest.approx(2.0) and s["final_mc_return"] == 3.0
     assert s["max_q_bound_ratio"] == pytest.approx(0.06)
     assert s["guard_onset_frame"] == 5000
+    assert s["feature_dot_at_peak"] == pytest.approx(6.0) and s["final_feature_dot"] == pytest.approx(18.0)
 
 
 def test_report_writes_figure_table_and_strict_json(tmp_path, capsys):
@@ -72,8 +73,8 @@ def test_report_writes_figure_table_and_strict_json(tmp_path, capsys):
     assert summary["drq/seed1"]["guard_onset_frame"] == 3000
     assert summary["drq/seed2"]["loss_doubling_frames"] is None and "final_q" not in summary["drq/seed2"]
     table = (out / "divergence.md").read_text()
-    assert "| drq/seed1 | 90 (1k) | 10 | 0.1 → 1.6 | 1,000 | +5.0 (9.0 / 4.0) | 0.05 | 3,000 |" in table
-    assert "| drq/seed2 | 160 (4k) | 160 | 0.2 → 0.2 | does not grow | — | 0.04 | none |" in table
+    assert "| drq/seed1 | 90 (1k) | 10 | 0.1 → 1.6 | 1,000 | +5.0 (9.0 / 4.0) | 3 → 15 | 0.05 | 3,000 |" in table
+    assert "| drq/seed2 | 160 (4k) | 160 | 0.2 → 0.2 | does not grow | — | 12 → 12 | 0.04 | none |" in table
     assert "| drq/seed1 | 90 (1k)" in capsys.readouterr().out
 
 

@@ -279,9 +279,11 @@ class SAC:
         next_obs = self.inputs.shared(self.aug(_repeat(batch.next_obs, k)))  # two encoders read it
         with evaluating(self.encoder, self.encoder_target):
             with autocast(self.device, self.precision):
-                next_h = self._actor_input(self._trunk(self.encoder, next_obs))
-                next_action, next_log_prob, _ = self.actor.sample(next_h)
+                next_trunk = self._trunk(self.encoder, next_obs)
+                next_action, next_log_prob, _ = self.actor.sample(self._actor_input(next_trunk))
             _, next_z = self._features(self.encoder_target, next_obs)
+        if self.cfg.diagnostics:  # the online view of s' and a' ~ pi(s'), for feature_probe (first K view)
+            self._next_probe = (next_trunk[:size], next_action[:size])
         tq1, tq2 = self._q_net(self.critic_target, next_z, next_action)
         next_v = (torch.min(tq1, tq2) - self.alpha.detach() * next_log_prob).view(k, size, 1).mean(0)
         return td_target(batch.reward, batch.discount, next_v)
@@ -300,7 +302,7 @@ class SAC:
         w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
         optimizers = [self.critic_opt, self.objective_opt]
         _zero_grad(optimizers)
-        hs, qs, z_norms, critic_loss, metrics = [], [], [], 0.0, {}
+        hs, qs, zs, critic_loss, metrics = [], [], [], 0.0, {}
         # row chunks accumulate the same gradient; with an objective the whole batch (all negatives)
         for rows in accel.row_chunks(len(obs), cfg.micro_batch if self.objective is None else 0):
             with torch.no_grad() if self.frozen else torch.enable_grad():
@@ -311,9 +313,12 @@ class SAC:
             hs.append(h.detach())
             qs.append(q1.detach())
             if cfg.diagnostics:
-                z_norms.append(z.detach().norm(dim=-1))
+                zs.append(z.detach())
             if self.objective is None:
                 _backward(loss, "critic/loss")
+        if cfg.diagnostics:  # before the step: the critic and encoder that produced this loss
+            z_obs = torch.cat(zs)[:size]
+            metrics.update(self._feature_probe(z_obs, batch.action))
         if self.objective is None:
             metrics.update(self.oscillation())  # the critic's encoder gradient, before clipping
             metrics.update(self._critic_grad_norms())
@@ -330,8 +335,17 @@ class SAC:
         metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
                         "critic/target_q": target_q.mean().item()})
         if cfg.diagnostics:
-            metrics.update(batch_diagnostics(batch, target_q, torch.cat(z_norms)[:size]))
+            metrics.update(batch_diagnostics(batch, target_q, z_obs.norm(dim=-1)))
         return metrics, (hs[0] if len(hs) == 1 else torch.cat(hs))[:size]  # one chunk: no 20 MB copy
+
+    @torch.no_grad()
+    def _feature_probe(self, z: Tensor, action: Tensor) -> dict[str, float]:
+        """``feature_probe`` of the online critic's Q1 at (s, a) of the critic's first view against
+        (s', a' ~ pi(s')) of the target's first view, both through the online encoder."""
+        next_trunk, next_action = self._next_probe
+        with autocast(self.device, self.precision):
+            next_z = self.encoder.head(next_trunk).float()
+        return feature_probe(self.critic.q1, z, action, next_z, next_action, self.device, self.precision)
 
     def _q_net(self, critic: nn.Module, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         with autocast(self.device, self.precision):
@@ -445,6 +459,24 @@ def grad_norm(params) -> float:
     """The global L2 norm of these parameters' gradients (those without one skipped)."""
     grads = [p.grad.detach().float() for p in params if p.grad is not None]
     return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads]))) if grads else 0.0
+
+
+@torch.no_grad()
+def feature_probe(q_net: nn.Sequential, z: Tensor, action: Tensor, next_z: Tensor, next_action: Tensor,
+                  device: torch.device | str = "cpu", precision: str = "fp32") -> dict[str, float]:
+    """How alike the critic sees consecutive states (issue 12; DR3, Kumar et al. 2021): with phi the
+    last hidden layer of ``q_net`` (an MLP ending in a Linear), the mean over the batch of
+    ``phi(s, a) . phi(s', a')`` (``feature_dot``, DR3's co-adaptation measure) and of its cosine
+    (``feature_cos``), and the mean cosine of the encoder features ``z(s), z(s')`` (``z_cos_next``). A
+    TD update on Q(s, a) moves Q(s', a') by about the step times ``phi . phi'``: as consecutive states'
+    features align, the bootstrap chases its own update and over-estimation feeds back."""
+    with autocast(device, precision):
+        phi = q_net[:-1](torch.cat([z, action], dim=-1)).float()
+        phi_next = q_net[:-1](torch.cat([next_z, next_action], dim=-1)).float()
+    cos = torch.nn.functional.cosine_similarity
+    return {"diagnostics/feature_dot": (phi * phi_next).sum(-1).mean().item(),
+            "diagnostics/feature_cos": cos(phi, phi_next, dim=-1).mean().item(),
+            "diagnostics/z_cos_next": cos(z.float(), next_z.float(), dim=-1).mean().item()}
 
 
 def batch_diagnostics(batch: Batch, target_q: Tensor, z_norm: Tensor) -> dict[str, float]:

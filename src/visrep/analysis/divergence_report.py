@@ -10,12 +10,14 @@ docs/methods/sac.md "Divergence audit"):
   Monte-Carlo return of their episodes (``diagnostics/q``, ``diagnostics/mc_return``);
 - eval.csv: the evaluation return.
 
-``divergence.png``: six panels over frames, one line per run (eval return; critic loss, log scale; Q
+``divergence.png``: eight panels over frames, one line per run (eval return; critic loss, log scale; Q
 solid against the Monte-Carlo return dashed; α, log scale; critic and encoder gradient norms, log scale;
-mean Q / bound). ``divergence.json`` / ``.md``: per run the eval peak and its frame, the final eval, the
-critic loss at the peak's frame and at the end, the loss's doubling time over the second half of the
-run (a least-squares fit of log2 loss against frames; ``inf`` when it does not grow), the last Q − MC,
-the largest Q / bound and the guard's first onset frame.
+mean Q / bound; DR3's feature dot product φ(s,a)·φ(s',a'), log scale; its cosine and that of z(s),
+z(s')). ``divergence.json`` / ``.md``: per run the eval peak and its frame, the final eval, the critic
+loss at the peak's frame and at the end, the loss's doubling time over the second half of the run (a
+least-squares fit of log2 loss against frames; ``inf`` when it does not grow), the last Q − MC, φ·φ' at
+the peak and at the end (SAC with ``agent.diagnostics=true``), the largest Q / bound and the guard's
+first onset frame.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ from visrep.log import read_csv
 LOSS, Q = "critic/loss", "critic/q"
 SERIES = (LOSS, Q, "alpha/value", "actor/entropy", "diagnostics/q_bound_ratio", "diagnostics/divergence",
           "diagnostics/critic_grad_norm", "diagnostics/encoder_grad_norm", "diagnostics/actor_grad_norm",
-          "diagnostics/z_norm")
+          "diagnostics/z_norm", "diagnostics/feature_dot", "diagnostics/feature_cos", "diagnostics/z_cos_next")
+DOT = "diagnostics/feature_dot"
 
 
 def read_run(run_dir: Path) -> dict[str, np.ndarray]:
@@ -79,6 +82,10 @@ def summarize(series: dict[str, np.ndarray]) -> dict[str, float | None]:
     if "mc/q" in series and len(series["mc/q"][1]):
         out["final_q"], out["final_mc_return"] = float(series["mc/q"][1][-1]), float(series["mc/return"][1][-1])
         out["final_q_minus_mc"] = out["final_q"] - out["final_mc_return"]
+    dot_frames, dot = series[DOT]
+    if len(dot) and "eval_peak_frame" in out:
+        out["feature_dot_at_peak"] = _held(dot_frames, dot, out["eval_peak_frame"])
+        out["final_feature_dot"] = float(dot[-1])
     ratio = series["diagnostics/q_bound_ratio"][1]
     out["max_q_bound_ratio"] = float(ratio.max()) if len(ratio) else None
     flag_frames, flags = series["diagnostics/divergence"]
@@ -89,7 +96,8 @@ def summarize(series: dict[str, np.ndarray]) -> dict[str, float | None]:
 
 def markdown(summaries: dict[str, dict]) -> str:
     lines = ["| run | eval peak (frame) | final eval | critic loss at peak → end | loss doubles every (frames) | "
-             "Q − MC at the end (Q / MC) | max Q / bound | guard onset |", "|---|---|---|---|---|---|---|---|"]
+             "Q − MC at the end (Q / MC) | φ·φ' at peak → end | max Q / bound | guard onset |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, s in summaries.items():
         peak = f"{s['eval_peak']:.0f} ({s['eval_peak_frame'] / 1000:.0f}k)" if "eval_peak" in s else "—"
         final = f"{s['final_eval']:.0f}" if "final_eval" in s else "—"
@@ -97,9 +105,11 @@ def markdown(summaries: dict[str, dict]) -> str:
         doubling = "does not grow" if math.isinf(s["loss_doubling_frames"]) else f"{s['loss_doubling_frames']:,.0f}"
         gap = (f"{s['final_q_minus_mc']:+.1f} ({s['final_q']:.1f} / {s['final_mc_return']:.1f})"
                if "final_q_minus_mc" in s else "—")
+        dot = (f"{s['feature_dot_at_peak']:.3g} → {s['final_feature_dot']:.3g}" if "final_feature_dot" in s
+               else "—")
         ratio = "—" if s["max_q_bound_ratio"] is None else f"{s['max_q_bound_ratio']:.2f}"
         onset = "none" if s["guard_onset_frame"] is None else f"{s['guard_onset_frame']:,.0f}"
-        lines.append(f"| {name} | {peak} | {final} | {loss} | {doubling} | {gap} | {ratio} | {onset} |")
+        lines.append(f"| {name} | {peak} | {final} | {loss} | {doubling} | {gap} | {dot} | {ratio} | {onset} |")
     return "\n".join(lines) + "\n"
 
 
@@ -109,10 +119,12 @@ def plot(runs: dict[str, dict[str, np.ndarray]], out: Path, title: str = "") -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7.5), dpi=110)
+    fig, axes = plt.subplots(2, 4, figsize=(19, 7.5), dpi=110)
     panels = [("eval", "eval return", False), (LOSS, "critic loss", True), (Q, "Q (solid) vs MC return (dashed)",
               False), ("alpha/value", "α", True), ("diagnostics/critic_grad_norm", "grad norm: critic (solid), "
-              "encoder (dotted)", True), ("diagnostics/q_bound_ratio", "mean Q / (r_max / (1 − γ))", False)]
+              "encoder (dotted)", True), ("diagnostics/q_bound_ratio", "mean Q / (r_max / (1 − γ))", False),
+              (DOT, "φ(s,a)·φ(s',a') of Q1's last hidden layer (DR3)", True),
+              ("diagnostics/feature_cos", "cos(φ, φ') (solid), cos(z(s), z(s')) (dotted)", False)]
     for i, (name, series) in enumerate(runs.items()):
         color = f"C{i % 10}"
         for ax, (key, label, log) in zip(axes.flat, panels):
@@ -121,6 +133,8 @@ def plot(runs: dict[str, dict[str, np.ndarray]], out: Path, title: str = "") -> 
                 ax.plot(*series["mc/return"], color=color, linestyle="--")
             else:
                 ax.plot(*series[key], color=color, label=name)
+            if key == "diagnostics/feature_cos":
+                ax.plot(*series["diagnostics/z_cos_next"], color=color, linestyle=":")
             if key == "diagnostics/critic_grad_norm":
                 ax.plot(*series["diagnostics/encoder_grad_norm"], color=color, linestyle=":")
             ax.set_title(label, fontsize=9)
