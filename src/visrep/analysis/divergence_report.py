@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from visrep.analysis.oscillation_report import _finite, _step_at
 from visrep.errors import ConfigError
 from visrep.log import read_csv
 
@@ -78,7 +79,7 @@ def summarize(series: dict[str, np.ndarray]) -> dict[str, float | None]:
         peak = int(np.argmax(returns))
         out.update(eval_peak=float(returns[peak]), eval_peak_frame=float(eval_frames[peak]),
                    final_eval=float(returns[-1]),
-                   loss_at_peak=float(_held(loss_frames, loss, eval_frames[peak])))
+                   loss_at_peak=_held(loss_frames, loss, eval_frames[peak]))
     if "mc/q" in series and len(series["mc/q"][1]):
         out["final_q"], out["final_mc_return"] = float(series["mc/q"][1][-1]), float(series["mc/return"][1][-1])
         out["final_q_minus_mc"] = out["final_q"] - out["final_mc_return"]
@@ -173,13 +174,5 @@ def _column(rows: list[dict[str, str]], key: str) -> tuple[np.ndarray, np.ndarra
 
 
 def _held(frames: np.ndarray, values: np.ndarray, at: float) -> float:
-    """The last value logged at or before frame ``at`` (the first one before any)."""
-    index = int(np.clip(np.searchsorted(frames, at, side="right") - 1, 0, len(values) - 1))
-    return float(values[index])
-
-
-def _finite(text) -> bool:
-    try:
-        return math.isfinite(float(text))
-    except (TypeError, ValueError):
-        return False
+    """The last value logged at or before frame ``at`` (the first one before any): the step function."""
+    return float(_step_at(frames, values, np.array([at]))[0])
