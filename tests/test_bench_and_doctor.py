@@ -1,5 +1,7 @@
 import json
 
+import torch
+
 from visrep.bench import throughput
 from visrep.cli import main
 
@@ -15,6 +17,15 @@ def test_throughput_bench_reports_every_key_on_a_tiny_setting():
     rounds = result["updates_per_s_fast_rounds"]  # the best round is the one reported, timed after a peak round
     assert len(rounds) == len(result["matmul_gflops_bf16_rounds"]) == 5
     assert max(rounds) == result["updates_per_s_fast"]
+
+
+def test_the_benches_batch_is_consecutive_frames_of_the_asked_widths():
+    from visrep.bench.common import pixel_batch
+
+    batch = pixel_batch(5, (9, 8, 8), action_dim=6)
+    assert batch.obs.shape == (5, 9, 8, 8) and batch.obs.dtype == torch.uint8 and batch.action.shape == (5, 6)
+    assert torch.equal(batch.next_obs[:-1], batch.obs[1:])  # s' of row i is s of row i + 1
+    assert batch.action.abs().max() <= 1 and torch.equal(pixel_batch(5, (9, 8, 8), 6).obs, batch.obs)
 
 
 def test_svea_bench_reports_every_rate_and_ratio_on_a_tiny_setting():

@@ -151,3 +151,48 @@ def test_the_fast_path_builds_its_strong_view_with_the_input_paths_random_conv()
 
     assert agent_augment("conv", 4, InputPath("bf16", True, (9, 84, 84))) is inputs.random_conv
     assert agent_augment("conv", 4) is not inputs.random_conv  # no input path: the builder's own
+
+
+def test_a_zero_beta_svea_critic_step_is_rads():
+    """alpha = 1, beta = 0: the strong stream's rows weigh nothing, so the critic and encoder step is
+    RAD's (the same SAC with the same shift) to float precision: whatever separates SVEA's learning
+    from RAD's comes from the random-conv stream alone (docs/methods/svea.md, "Why it trails RAD")."""
+    from joint_helpers import clone_params
+
+    batch, after = tiny_batch(), {}
+    for name, kw in {"rad": {}, "svea": {"svea": True, "svea_alpha": 1.0, "svea_beta": 0.0}}.items():
+        agent = tiny_agent(augment="shift", augment_pad=2, **kw)
+        torch.manual_seed(3)  # the same target sample and shift: the conv's kernels are drawn after both
+        metrics, _ = agent._update_critic(batch)
+        after[name] = ({**clone_params(agent.encoder), **clone_params(agent.critic)}, metrics["critic/loss"])
+    rad, svea = after["rad"], after["svea"]
+    assert svea[1] == pytest.approx(rad[1], rel=1e-6)
+    for key, value in rad[0].items():
+        assert torch.allclose(svea[0][key], value, atol=1e-6), key
+    moved = tiny_agent(augment="shift", augment_pad=2)
+    assert not all(torch.equal(moved_value, rad[0][key]) for key, moved_value in clone_params(moved.encoder).items()), (
+        "the critic step left the encoder where it started: the comparison would be vacuous")
+
+
+def test_stream_metrics_by_hand():
+    from visrep.agents.sac import svea_stream_metrics
+
+    q1 = torch.tensor([[1.0], [3.0], [2.0], [0.0]])  # size 2: clean rows 1, 3; strong rows 2, 0
+    squared = torch.tensor([[0.5], [1.5], [4.0], [6.0]])
+    metrics = svea_stream_metrics(q1, squared, size=2)
+    assert metrics == pytest.approx({"svea/clean_loss": 1.0, "svea/strong_loss": 5.0, "svea/strong_q": 1.0,
+                                     "svea/q_gap": (1.0 + 3.0) / 2})
+
+
+def test_an_update_logs_both_streams_and_only_with_svea():
+    batch = tiny_batch()
+    agent = tiny_agent(svea=True)
+    agent.svea_aug = lambda x: x.float()  # identical streams: equal losses, no gap
+    metrics = agent.update(batch, step=1)
+    assert metrics["svea/clean_loss"] == pytest.approx(metrics["svea/strong_loss"], rel=1e-6)
+    assert metrics["svea/q_gap"] == pytest.approx(0.0, abs=1e-6)
+    assert metrics["svea/strong_q"] == pytest.approx(metrics["critic/q"], rel=1e-6)
+    # Eq. 10 with alpha = beta = 0.5: the logged critic loss is the streams' mean
+    assert metrics["critic/loss"] == pytest.approx(0.5 * (metrics["svea/clean_loss"] + metrics["svea/strong_loss"]),
+                                                   rel=1e-5)
+    assert not any(key.startswith("svea/") for key in tiny_agent().update(batch, step=1))

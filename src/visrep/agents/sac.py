@@ -131,6 +131,16 @@ def critic_views(obs: Tensor, aug, m_q: int, svea_aug=None, svea_weights: tuple[
     return torch.cat([views.to(dtype=dtype, memory_format=layout), strong]), list(svea_weights)
 
 
+def svea_stream_metrics(q1: Tensor, squared_td: Tensor, size: int) -> dict[str, float]:
+    """SVEA's two streams side by side (rows [0, size) clean, [size, 2 size) strong; docs/methods/svea.md,
+    "Why it trails RAD"): each stream's unweighted TD loss (Q1 and Q2 squared errors, mean over rows), the
+    strong stream's mean Q1, and the mean |Q1(clean) - Q1(strong)| of the same (s, a): how far the random
+    conv moves the critic's value of one state-action. Detached; costs nothing beside the update."""
+    clean, strong = q1[:size], q1[size:]
+    return {"svea/clean_loss": squared_td[:size].mean().item(), "svea/strong_loss": squared_td[size:].mean().item(),
+            "svea/strong_q": strong.mean().item(), "svea/q_gap": (clean - strong).abs().mean().item()}
+
+
 class SAC:
     """Soft actor-critic with a critic-trained encoder. See ``update`` for the order of operations."""
 
@@ -311,7 +321,7 @@ class SAC:
         w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
         optimizers = [self.critic_opt, self.objective_opt]
         _zero_grad(optimizers)
-        hs, qs, zs, critic_loss, metrics = [], [], [], 0.0, {}
+        hs, qs, sqs, zs, critic_loss, metrics = [], [], [], [], 0.0, {}
         # row chunks accumulate the same gradient; with an objective the whole batch (all negatives)
         for rows in accel.row_chunks(len(obs), cfg.micro_batch if self.objective is None else 0):
             with torch.no_grad() if self.frozen else torch.enable_grad():
@@ -321,6 +331,8 @@ class SAC:
             critic_loss += loss.item()
             hs.append(h.detach())
             qs.append(q1.detach())
+            if cfg.svea:  # per-row squared TD errors of both heads, for svea_stream_metrics
+                sqs.append(((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2).detach())
             if cfg.diagnostics:
                 zs.append(z.detach())
             if self.objective is None:
@@ -343,6 +355,8 @@ class SAC:
             metrics.update(diagnostics)
         metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
                         "critic/target_q": target_q.mean().item()})
+        if cfg.svea:
+            metrics.update(svea_stream_metrics(torch.cat(qs), torch.cat(sqs), size))
         if cfg.diagnostics:
             metrics.update(batch_diagnostics(batch, target_q, z_obs.norm(dim=-1)))
         return metrics, (hs[0] if len(hs) == 1 else torch.cat(hs))[:size]  # one chunk: no 20 MB copy

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from visrep.bench.common import pixel_batch
 from visrep.bench.throughput import MatmulPeak, matmul_peak
 
 OBS_SHAPE = (9, 84, 84)
@@ -31,16 +32,6 @@ def _space():
     import gymnasium as gym
 
     return gym.spaces.Box(-1, 1, (ACTION_DIM,), np.float32)
-
-
-def _batch(batch_size: int):
-    from visrep.types import Batch
-
-    g = torch.Generator().manual_seed(0)
-    obs = torch.randint(0, 256, (batch_size + 1, *OBS_SHAPE), dtype=torch.uint8, generator=g)
-    return Batch(obs=obs[:-1], action=torch.rand(batch_size, ACTION_DIM, generator=g) * 2 - 1,
-                 reward=torch.rand(batch_size, 1, generator=g), discount=torch.full((batch_size, 1), 0.99),
-                 next_obs=obs[1:])
 
 
 def _sac(precision: str, channels_last: bool, batch_size: int):
@@ -94,7 +85,7 @@ def _encoder_pass(agent, module, obs: torch.Tensor) -> Callable[[int], object]:
 def run(batch_size: int = 32, repeats: int = 3, rounds: int = 3) -> dict:
     """SAC update and AIC representation step per setting, their GFLOP/s and share of the bf16 peak,
     and the f^m / f^o forward-time ratio, on one ResNet-18 (9x84x84, flattened 4608 -> 1024 + LN)."""
-    batch = _batch(batch_size)
+    batch = pixel_batch(batch_size, OBS_SHAPE, ACTION_DIM)
     result: dict = {"batch_size": batch_size, "encoder": "resnet18 9x84x84 pool=before_last -> 1024 + LN",
                     "torch_threads": torch.get_num_threads(), "repeats": repeats, "rounds": rounds}
     peak = MatmulPeak(torch.bfloat16)

@@ -16,6 +16,8 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from visrep.bench.common import pixel_batch
+
 OBS_SHAPE = (9, 84, 84)
 
 
@@ -32,23 +34,13 @@ def _agent(batch_size: int, svea: bool):
                precision="bf16", channels_last=True)
 
 
-def _batch(batch_size: int):
-    from visrep.types import Batch
-
-    g = torch.Generator().manual_seed(0)
-    obs = torch.randint(0, 256, (batch_size + 1, *OBS_SHAPE), dtype=torch.uint8, generator=g)
-    return Batch(obs=obs[:-1], action=torch.rand(batch_size, 1, generator=g) * 2 - 1,
-                 reward=torch.rand(batch_size, 1, generator=g), discount=torch.full((batch_size, 1), 0.99),
-                 next_obs=obs[1:])
-
-
 def run(batch_size: int = 128, repeats: int = 4, rounds: int = 4) -> dict:
     """Updates/s of RAD, SVEA and SVEA with PyTorch's random conv, and random convs/s compiled vs
     PyTorch, measured round-robin; ratios side by side."""
     from visrep import augment
     from visrep.accel import inputs, native
 
-    batch = _batch(batch_size)
+    batch = pixel_batch(batch_size, OBS_SHAPE, 1)
     rad, svea, svea_torch = (_agent(batch_size, s) for s in (False, True, True))
     svea_torch.svea_aug = augment.random_conv  # the plain PyTorch strong view: grouped conv, float32
     view = inputs.shift(batch.obs, 4, channels_last=True, dtype=torch.bfloat16)  # the clean stream
