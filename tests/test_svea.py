@@ -155,12 +155,14 @@ def test_the_fast_path_builds_its_strong_view_with_the_input_paths_random_conv()
 
 def test_a_zero_beta_svea_critic_step_is_rads():
     """alpha = 1, beta = 0: the strong stream's rows weigh nothing, so the critic and encoder step is
-    RAD's (the same SAC with the same shift) to float precision: whatever separates SVEA's learning
-    from RAD's comes from the random-conv stream alone (docs/methods/svea.md, "Why it trails RAD")."""
+    RAD's (the same SAC with the same shift) with RAD's target taken from the unshifted s' as SVEA's, to
+    float precision: SVEA differs from RAD by the random-conv stream and the target's unaugmented s'
+    alone (docs/methods/svea.md, "Why it trailed RAD")."""
     from joint_helpers import clone_params
 
     batch, after = tiny_batch(), {}
-    for name, kw in {"rad": {}, "svea": {"svea": True, "svea_alpha": 1.0, "svea_beta": 0.0}}.items():
+    for name, kw in {"rad": {"target_augment": "clean"},
+                     "svea": {"svea": True, "svea_alpha": 1.0, "svea_beta": 0.0}}.items():
         agent = tiny_agent(augment="shift", augment_pad=2, **kw)
         torch.manual_seed(3)  # the same target sample and shift: the conv's kernels are drawn after both
         metrics, _ = agent._update_critic(batch)
@@ -196,3 +198,54 @@ def test_an_update_logs_both_streams_and_only_with_svea():
     assert metrics["critic/loss"] == pytest.approx(0.5 * (metrics["svea/clean_loss"] + metrics["svea/strong_loss"]),
                                                    rel=1e-5)
     assert not any(key.startswith("svea/") for key in tiny_agent().update(batch, step=1))
+
+
+@pytest.mark.parametrize("kw, target_sees_the_shift", [
+    ({"svea": True}, False),  # SVEA: the target reads the unaugmented s' (Eq. 10; SVEA's code shifts obs only)
+    ({"svea": True, "target_augment": "augmented"}, True),
+    ({}, True),  # RAD / DrQ: s and s' alike
+    ({"target_augment": "clean"}, False),
+], ids=["svea", "svea-augmented", "rad", "rad-clean"])
+def test_the_weak_augmentation_reaches_the_target_only_where_asked(kw, target_sees_the_shift):
+    """Fails before the fix: SVEA's target read the shifted s' (DrQ's rule), not Eq. 10's unaugmented one."""
+    agent = tiny_agent(augment="shift", augment_pad=2, **kw)
+    agent.aug = marker  # the weak augmentation, marked
+    seen = watch(agent)
+    agent.update(tiny_batch(), step=1)
+    assert seen["critic"], "the weak view never reached the critic: the test would be vacuous"
+    assert seen["target"] == target_sees_the_shift
+
+
+def _dqn_target_sees_the_weak_view(overrides) -> bool:
+    from test_dqn import build, random_batch
+
+    _, _, agent = build(["agent.augment=shift", "agent.augment_pad=2", "agent.svea=true", *overrides])
+    agent.aug = marker
+    seen = {"target": False}
+    q_values = agent._q_values
+
+    def spy(encoder, head, obs, **kwargs):
+        if encoder is agent.encoder_target:
+            seen["target"] |= bool(is_marked(obs).any())
+        return q_values(encoder, head, obs, **kwargs)
+
+    agent._q_values = spy
+    agent.update(random_batch(), step=1)
+    return seen["target"]
+
+
+def test_dqn_svea_targets_read_the_unaugmented_next_observation():
+    assert not _dqn_target_sees_the_weak_view([])
+    assert _dqn_target_sees_the_weak_view(["agent.target_augment=augmented"])  # the spy can see a leak
+
+
+def test_target_augment_refusals_name_the_fix():
+    from visrep.agents.sac import SACConfig
+    from visrep.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"agent\.target_augment='no'; choose one of: auto, augmented, clean"):
+        SACConfig(target_augment="no")
+    with pytest.raises(ConfigError, match=r"agent\.k_target=2 .* SVEA's target is unaugmented .* agent\.k_target=1"):
+        SACConfig(svea=True, augment="shift", k_target=2)
+    SACConfig(svea=True, augment="shift", k_target=2, target_augment="augmented")  # DrQ's K views, asked for
+    SACConfig(augment="shift", k_target=2)  # DrQ

@@ -19,7 +19,15 @@ from torch import Tensor, nn
 
 from visrep import accel
 from visrep.agents.networks import adam, evaluating, mlp
-from visrep.agents.sac import AGENT_AUGMENTS, _repeat, agent_augment, critic_views, optimizer_params
+from visrep.agents.sac import (
+    AGENT_AUGMENTS,
+    _repeat,
+    agent_augment,
+    augments_target,
+    check_target_augment,
+    critic_views,
+    optimizer_params,
+)
 from visrep.agents.targets import soft_update_, td_target
 from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
@@ -51,6 +59,7 @@ class DQNConfig:
     k_target: int = 1  # DrQ K: target averaged over K augmentations of next_obs
     m_q: int = 1  # DrQ M: loss averaged over M augmentations of obs
     svea: bool = False  # SVEA Eq. 10 on the Q loss: [aug(s), svea_aug(aug(s))] against the unaugmented target
+    target_augment: str = "auto"  # as SAC's: auto augments s' of the target except under SVEA; augmented | clean
     svea_alpha: float = 0.5
     svea_beta: float = 0.5
     svea_augment: str = "conv"
@@ -71,6 +80,7 @@ class DQNConfig:
         if self.svea and self.m_q > 1:
             raise ConfigError(f"agent.svea=true takes one view per stream (Eq. 10), got agent.m_q={self.m_q}; "
                               "set agent.m_q=1")
+        check_target_augment(self)
 
 
 def epsilon_at(cfg: DQNConfig, step: int) -> float:
@@ -132,6 +142,7 @@ class DQN:
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad, self.inputs) if cfg.svea else None
+        self.no_aug = agent_augment("none", 0, self.inputs)  # the target's s' where it is unaugmented
         self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.updates = 0
 
@@ -189,7 +200,8 @@ class DQN:
         """dqn_target averaged over K augmentations of next_obs; target (and double-Q online) passes in
         eval mode (BatchNorm on running statistics)."""
         k, size = self.cfg.k_target, len(batch)
-        next_obs = self.inputs.shared(self.aug(_repeat(batch.next_obs, k)))
+        aug = self.aug if augments_target(self.cfg) else self.no_aug  # SVEA: the unaugmented s'
+        next_obs = self.inputs.shared(aug(_repeat(batch.next_obs, k)))
         with evaluating(self.encoder, self.encoder_target):
             _, next_q_target = self._q_values(self.encoder_target, self.q_target, next_obs)
             next_q_online = self._q_values(self.encoder, self.q, next_obs)[1] if self.cfg.double_q else None

@@ -53,6 +53,9 @@ class SACConfig:
     k_target: int = 1  # DrQ K: target Q averaged over K augmentations of next_obs
     m_q: int = 1  # DrQ M: critic loss averaged over M augmentations of obs
     svea: bool = False  # SVEA: Q on [s, tau(s)] against unaugmented-next targets (Eq. 10)
+    # auto: next_obs of the target gets agent.augment (DrQ, RAD) except under SVEA, whose targets come from
+    # the unaugmented s' (Eq. 10, Alg. 1; SVEA's code shifts obs only); augmented | clean force it
+    target_augment: str = "auto"
     svea_alpha: float = 0.5
     svea_beta: float = 0.5
     svea_augment: str = "conv"
@@ -88,6 +91,30 @@ class SACConfig:
         if self.svea and self.m_q > 1:  # Eq. 10 has one view per stream; extra views would be dropped
             raise ConfigError(f"agent.svea=true takes one view per stream (Eq. 10), got agent.m_q={self.m_q}; "
                               "set agent.m_q=1")
+        check_target_augment(self)
+
+
+TARGET_AUGMENTS = ("auto", "augmented", "clean")
+
+
+def augments_target(cfg) -> bool:
+    """Whether the target's next observations get the weak augmentation ``agent.augment``: DrQ and RAD
+    augment s and s' alike; SVEA computes its target from the unaugmented s' (task-adaptation study
+    Eq. 10 and Alg. 1; SVEA's code shifts the current observation only). ``agent.target_augment``:
+    auto (that rule), augmented or clean. Shared by SAC and DQN."""
+    if cfg.target_augment == "auto":
+        return not cfg.svea
+    return cfg.target_augment == "augmented"
+
+
+def check_target_augment(cfg) -> None:
+    """``agent.target_augment`` is known, and K > 1 target views are not K copies of one clean s'."""
+    if cfg.target_augment not in TARGET_AUGMENTS:
+        raise ConfigError(f"agent.target_augment={cfg.target_augment!r}; choose one of: {', '.join(TARGET_AUGMENTS)}")
+    if cfg.k_target > 1 and cfg.augment != "none" and not augments_target(cfg):
+        why = "SVEA's target is unaugmented (Eq. 10)" if cfg.target_augment == "auto" else "agent.target_augment=clean"
+        raise ConfigError(f"agent.k_target={cfg.k_target} averages the target over K augmented next observations, but "
+                          f"{why}; set agent.k_target=1, or agent.target_augment=augmented for DrQ's averaged target")
 
 
 AGENT_AUGMENTS = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
@@ -133,7 +160,7 @@ def critic_views(obs: Tensor, aug, m_q: int, svea_aug=None, svea_weights: tuple[
 
 def svea_stream_metrics(q1: Tensor, squared_td: Tensor, size: int) -> dict[str, float]:
     """SVEA's two streams side by side (rows [0, size) clean, [size, 2 size) strong; docs/methods/svea.md,
-    "Why it trails RAD"): each stream's unweighted TD loss (Q1 and Q2 squared errors, mean over rows), the
+    "Why it trailed RAD"): each stream's unweighted TD loss (Q1 and Q2 squared errors, mean over rows), the
     strong stream's mean Q1, and the mean |Q1(clean) - Q1(strong)| of the same (s, a): how far the random
     conv moves the critic's value of one state-action. Detached; costs nothing beside the update."""
     clean, strong = q1[:size], q1[size:]
@@ -170,6 +197,7 @@ class SAC:
         self.objective_opt = self.objective.make_optimizer() if self.objective is not None else None
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad, self.inputs)
+        self.no_aug = agent_augment("none", 0, self.inputs)  # the target's s' where it is unaugmented
         self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.fast = self._fast_update() if cfg.update_path != "modules" else None
         self.updates = 0  # updates so far: the actor / target cadence counts these
@@ -292,10 +320,12 @@ class SAC:
 
     @torch.no_grad()
     def _target_q(self, batch: Batch) -> Tensor:
-        """r + discount * (min target Q - alpha log pi), averaged over K augmented next observations.
-        Both encoder passes run in eval mode (BatchNorm: running statistics, left unchanged)."""
+        """r + discount * (min target Q - alpha log pi), averaged over K augmented next observations (or of
+        the unaugmented s': ``augments_target``). Both encoder passes run in eval mode (BatchNorm: running
+        statistics, left unchanged)."""
         k, size = self.cfg.k_target, len(batch)
-        next_obs = self.inputs.shared(self.aug(_repeat(batch.next_obs, k)))  # two encoders read it
+        aug = self.aug if augments_target(self.cfg) else self.no_aug
+        next_obs = self.inputs.shared(aug(_repeat(batch.next_obs, k)))  # two encoders read it
         with evaluating(self.encoder, self.encoder_target):
             with autocast(self.device, self.precision):
                 next_trunk = self._trunk(self.encoder, next_obs)
