@@ -62,16 +62,25 @@ def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
     assert np.array_equal(trainer.agent.act(obs, 0, True), other.agent.act(obs, 0, True))
 
 
-def test_resume_is_equivalent_to_an_uninterrupted_run(tmp_path):
-    straight = config.load("debug", [f"runs_dir={tmp_path / 'a'}", "seed=7", *FAST])
+def losses(run_dir: Path) -> list[tuple[str, str]]:
+    with (run_dir / "train.csv").open() as f:
+        return [(r["frame"], r["critic/loss"]) for r in csv.DictReader(f) if r.get("critic/loss")]
+
+
+# SVEA draws a random conv per sample every update: its randomness must be in the checkpoint too
+@pytest.mark.parametrize("extra", [[], ["agent.svea=true"]], ids=["sac", "svea"])
+def test_resume_is_equivalent_to_an_uninterrupted_run(tmp_path, extra):
+    straight = config.load("debug", [f"runs_dir={tmp_path / 'a'}", "seed=7", *FAST, *extra])
     run_a = rundir.create_run_dir(straight)
     OffPolicyTrainer(straight, run_a).run()
-    half = config.load("debug", [f"runs_dir={tmp_path / 'b'}", "seed=7", "frames=750", *FAST])
+    half = config.load("debug", [f"runs_dir={tmp_path / 'b'}", "seed=7", "frames=750", *FAST, *extra])
     run_b = rundir.create_run_dir(half)
     OffPolicyTrainer(half, run_b).run()
     full = config.from_dict({**half.to_dict(), "frames": straight.frames})
     OffPolicyTrainer(full, run_b).run(resume=True)
     assert eval_rows(run_a) == eval_rows(run_b)
+    # the critic's loss, row by row, past the resume: the updates themselves repeat, not only the returns
+    assert len(losses(run_a)) > 2 and losses(run_a) == losses(run_b)
 
 
 def train_rows(run_dir: Path) -> list[tuple[int, str, str]]:
