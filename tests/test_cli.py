@@ -14,6 +14,7 @@ import pytest
 
 from visrep import checkpoint, config, rundir
 from visrep.cli import main
+from visrep.log import read_csv
 from visrep.train.off_policy import OffPolicyTrainer
 
 FAST = ["progress=false", "tensorboard=false"]
@@ -63,8 +64,7 @@ def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
 
 
 def losses(run_dir: Path) -> list[tuple[str, str]]:
-    with (run_dir / "train.csv").open() as f:
-        return [(r["frame"], r["critic/loss"]) for r in csv.DictReader(f) if r.get("critic/loss")]
+    return [(r["frame"], r["critic/loss"]) for r in read_csv(run_dir / "train.csv") if r.get("critic/loss")]
 
 
 # SVEA draws a random conv per sample every update: its randomness must be in the checkpoint too
