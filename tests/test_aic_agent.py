@@ -53,13 +53,13 @@ class StandInDynamics(nn.Module):
         self.next_state = nn.Linear(repr_dim + action_dim, repr_dim)
         self.decoder = nn.Linear(repr_dim, obs_shape[0] * 4 * 4)
 
-    def loss(self, z, action, reward, next_z, next_obs, transition: bool = True):
+    def terms(self, z, action, reward, next_z, next_obs):
+        self.seen = {"reward": reward.detach().clone(), "next_obs": next_obs.detach().clone()}
         za = torch.cat([z, action], 1)
         predicted = self.next_state(za)
         target_obs = nn.functional.adaptive_avg_pool2d(next_obs.float() / 255.0, 4).flatten(1)
-        loss = ((self.reward(za) - reward).pow(2).mean() + (predicted - next_z).pow(2).sum(1).mean()
-                + (self.decoder(predicted) - target_obs).pow(2).mean())
-        return loss, {"dynamics/loss": loss.item()}
+        return {"reward": (self.reward(za) - reward).pow(2).mean(), "state": (predicted - next_z).pow(2).sum(1).mean(),
+                "dec": (self.decoder(predicted) - target_obs).pow(2).mean()}
 
 
 def conv_encoder(obs_shape=SMALL):
@@ -172,8 +172,8 @@ def test_policy_stage_cadence_counts_td_steps_not_the_constant_env_step(env_step
 
 
 # ---------------------------------------------------------------- what each stage trains
-def test_td_step_moves_only_the_adaptors_and_the_sac_heads():
-    agent = build(resnet_encoder, momentum_update="stage")
+def test_td_step_on_the_momentum_policy_moves_only_the_adaptors_and_the_sac_heads():
+    agent = build(resnet_encoder, momentum_update="stage", policy_encoder="momentum")
     perturb_(agent.encoder)  # theta^o != theta^m: an EMA hidden in the TD step would show
     with torch.no_grad():
         for adaptor in agent.momentum.adaptors:
@@ -194,7 +194,7 @@ def test_td_step_moves_only_the_adaptors_and_the_sac_heads():
 
 
 def test_representation_step_trains_the_online_encoder_and_its_heads_only():
-    agent = build(resnet_encoder, momentum_update="stage")
+    agent = build(resnet_encoder, momentum_update="stage", representation_td=False)
     with torch.no_grad():
         for adaptor in agent.momentum.adaptors:
             adaptor.weight.normal_(0, 0.01)

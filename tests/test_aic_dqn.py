@@ -61,10 +61,12 @@ def perturb_(module: nn.Module, scale: float = 0.1, seed: int = 3) -> None:
 
 
 # ---------------------------------------------------------------- policy stage: what trains what
-def test_td_step_trains_only_the_adaptors_and_the_q_head():
-    """Even with f^o trainable, the TD step leaves f^o, theta^m, the target Q head and the
-    representation heads bit-identical (no gradient either) and moves beta and Q."""
-    _, _, agent = build(["agent.target_update_every=1000"])
+@pytest.mark.parametrize("policy", ["momentum", "online"])
+def test_td_step_trains_only_the_q_head_and_the_adaptors_of_a_momentum_policy(policy):
+    """Even with f^o trainable, the policy stage's TD step leaves f^o, theta^m, the target Q head and the
+    representation heads bit-identical (no gradient either) and moves Q, and beta only when the policy
+    reads f^m (``policy_encoder=momentum``); on the frozen f^o (the default) beta gets no gradient."""
+    _, _, agent = build(["agent.target_update_every=1000", f"agent.policy_encoder={policy}"])
     agent.set_encoder_trainable(True)
     parts = {"encoder": agent.encoder, "theta_m": agent.momentum.momentum, "adaptors": agent.momentum.adaptors,
              "q": agent.q, "q_target": agent.q_target, "distillation": agent.distillation,
@@ -76,12 +78,15 @@ def test_td_step_trains_only_the_adaptors_and_the_q_head():
     for name in ("encoder", "theta_m", "q_target", "distillation", "dynamics"):
         assert not moved(parts[name], before[name]), name
         assert all(p.grad is None for p in parts[name].parameters()), name
-    assert moved(agent.momentum.adaptors, before["adaptors"]), "the TD loss must train beta (Eq. 3-4)"
+    if policy == "momentum":
+        assert moved(agent.momentum.adaptors, before["adaptors"]), "the TD loss must train beta (Eq. 3-4)"
+    else:
+        assert not moved(agent.momentum.adaptors, before["adaptors"])
     assert moved(agent.q, before["q"])
 
 
 def test_representation_stage_trains_the_online_encoder_by_aic_objectives_not_the_q_head():
-    _, _, agent = build()
+    _, _, agent = build(["agent.representation_td=false"])
     agent.set_encoder_trainable(True)
     q, adaptors, encoder = snapshot(agent.q), snapshot(agent.momentum.adaptors), snapshot(agent.encoder)
     metrics = agent.representation_update(random_batch(), step=0)
@@ -93,10 +98,10 @@ def test_representation_stage_trains_the_online_encoder_by_aic_objectives_not_th
         agent.representation_update(random_batch(), step=0)
 
 
-def test_representation_td_runs_the_dqn_td_step_inside_each_representation_step():
-    """Alg. 1 line 9 with ``representation_td``: AIC's representation update calls this agent's DQN
-    TD step (beta and Q move, the TD metrics are logged), not SAC's."""
-    _, _, agent = build(["agent.representation_td=true"])
+def test_representation_td_runs_the_dqn_td_step_inside_each_representation_step_by_default():
+    """Alg. 1 line 9, on by default: AIC's representation update calls this agent's DQN TD step on f^m
+    (beta and Q move, the TD metrics are logged), not SAC's."""
+    _, _, agent = build()
     agent.set_encoder_trainable(True)
     q, adaptors = snapshot(agent.q), snapshot(agent.momentum.adaptors)
     metrics = agent.representation_update(random_batch(), step=0)
@@ -135,9 +140,9 @@ def test_dynamics_heads_read_state_and_one_hot_action_and_their_reward_term_by_h
 
 # ---------------------------------------------------------------- the TD target and loss by hand
 def test_double_q_target_on_the_momentum_encoder_by_hand():
-    """y = r + discount Q'(f^m(s'), argmax_a Q(f^m(s'), a)). f^o differs from f^m and Q' from Q, so
-    reading f^o, or the plain DQN argmax, gives another number; the loss is Huber, not MSE."""
-    _, _, agent = build(["agent.double_q=true", "agent.target_update_every=1000"])
+    """y = r + discount Q'(f^m(s'), argmax_a Q(f^m(s'), a)) for a policy on f^m. f^o differs from f^m and
+    Q' from Q, so reading f^o, or the plain DQN argmax, gives another number; the loss is Huber, not MSE."""
+    _, _, agent = build(["agent.double_q=true", "agent.target_update_every=1000", "agent.policy_encoder=momentum"])
     perturb_(agent.momentum.adaptors, seed=1)
     perturb_(agent.encoder, seed=2)  # f^o != theta^m now
     perturb_(agent.q_target, scale=0.5, seed=4)
@@ -153,7 +158,8 @@ def test_double_q_target_on_the_momentum_encoder_by_hand():
         q = agent.q(agent.momentum(batch.obs)).gather(1, batch.action.view(-1, 1))
         huber, mse = F.huber_loss(q, target).item(), F.mse_loss(q, target).item()
     assert not torch.allclose(target, plain) and not torch.allclose(target, from_online)
-    torch.testing.assert_close(agent._target_q(batch), target)
+    torch.testing.assert_close(agent._target_q(batch, agent.momentum), target)
+    torch.testing.assert_close(agent._target_q(batch, agent.encoder), from_online)
     assert target[0, 0] == batch.reward[0, 0]  # the terminal row does not bootstrap
     metrics = agent.update(batch, step=0)
     assert metrics["critic/loss"] == pytest.approx(huber, rel=1e-5)
@@ -169,8 +175,10 @@ def test_target_q_head_is_copied_every_target_update_every_updates():
 
 
 # ---------------------------------------------------------------- acting
-def test_greedy_acting_at_eps_zero_draws_no_random_numbers_and_reads_the_momentum_encoder():
-    _, env, agent = build(["agent.eval_eps=0.0", "agent.eps_final=0.0", "agent.eps_steps=10"])
+@pytest.mark.parametrize("policy", ["momentum", "online"])
+def test_greedy_acting_at_eps_zero_draws_no_random_numbers_and_reads_the_policy_encoder(policy):
+    _, env, agent = build(["agent.eval_eps=0.0", "agent.eps_final=0.0", "agent.eps_steps=10",
+                           f"agent.policy_encoder={policy}"])
     perturb_(agent.momentum.adaptors, scale=0.3)
     obs, _ = env.reset(seed=0)
     torch_state, np_state = torch.get_rng_state(), np.random.get_state()[1].copy()
@@ -179,7 +187,8 @@ def test_greedy_acting_at_eps_zero_draws_no_random_numbers_and_reads_the_momentu
     assert torch.equal(torch.get_rng_state(), torch_state)
     assert np.array_equal(np.random.get_state()[1], np_state)
     with torch.no_grad():
-        greedy = int(agent.q(agent.momentum(torch.as_tensor(obs)[None])).argmax())
+        encoder = agent.momentum if policy == "momentum" else agent.encoder.eval()
+        greedy = int(agent.q(encoder(torch.as_tensor(obs)[None])).argmax())
     assert evals == trains == {greedy}
     agent.act(obs, step=0, eval_mode=False)  # eps_init = 1 at step 0: a random action, so a draw
     assert not torch.equal(torch.get_rng_state(), torch_state)
@@ -210,7 +219,7 @@ def test_checkpoint_round_trip_gives_identical_actions_and_continuation():
     _, _, restored = build(["agent.target_update_every=3", "agent.eval_eps=0.0"], seed=1)
     restored.load_state_dict(torch.load(buffer, weights_only=True))
     restored.set_encoder_trainable(True)
-    assert restored.updates == agent.updates == 1
+    assert restored.updates == agent.updates == 2  # Alg. 1 line 9's TD step, then the policy stage's
     obs, _ = env.reset(seed=3)
     for _ in range(5):
         action = agent.act(obs, 10_000, eval_mode=True)
@@ -226,8 +235,10 @@ def test_checkpoint_round_trip_gives_identical_actions_and_continuation():
         if key.endswith("_opt"):
             continue
         other = restored.state_dict()[key]
-        assert all(torch.equal(value[k], other[k]) for k in value) if isinstance(value, dict) else \
-            torch.equal(value, other), key
+        if isinstance(value, dict):
+            assert all(torch.equal(value[k], other[k]) for k in value), key
+        else:
+            assert torch.equal(torch.as_tensor(value), torch.as_tensor(other)), key
 
 
 # ---------------------------------------------------------------- the CLI end to end, stopped and resumed
@@ -271,4 +282,5 @@ def test_visrep_train_debug_preset_through_the_cli_with_a_mid_stage_stop_and_res
     b = checkpoint.load(checkpoint.latest(half))["agent"]
     for name in ("encoder", "momentum", "q", "q_target", "dynamics", "distillation"):
         assert all(torch.equal(a[name][k], b[name][k]) for k in a[name]), name
-    assert int(a["updates"]) == int(b["updates"]) == 60  # 3 policy stages of 20
+    # 3 policy stages of 20 TD steps, and Alg. 1 line 9's TD step in every representation step
+    assert int(a["updates"]) == int(b["updates"]) == 60 + a["representation_steps"] > 60

@@ -1,12 +1,15 @@
 """AIC on DQN: the momentum adaptor encoder's adaptors tuned by DQN's TD loss (docs/methods/dqn.md, "AIC on DQN").
 
-The discrete half of the AIC study (Sec. 4.3, Table 1: "AIC (Ours)" on ViZDoom medikit). Eq. 1-2
-(f^m, ``encoders/adaptor.py``); Eq. 3-6 with a DQN critic instead of SAC's (``update``: the Huber TD
-loss of ``agents/dqn.py``, ``dqn_target`` with double Q and the buffer's n-step returns, trains only the
-adaptors beta and the Q head; a target Q head copied every ``target_update_every`` updates); Eq. 7-14
-(``representation_update``: AIC's own function, topology distillation from f^m plus the dynamics heads,
-which read discrete actions one-hot); Alg. 1 (``train/alternating.py``) drives it exactly as AIC-SAC.
-Acting is epsilon-greedy on f^m's Q (``epsilon_at``), evaluation at ``eval_eps`` as DQN.
+The discrete half of the AIC study (Sec. 4.3, Table 1: "AIC (Ours)" on ViZDoom medikit). It holds the
+same representation part as AIC-SAC (``agents/aic_representation.py``: f^o, f^m, W, R / P / G, Alg. 1
+lines 8-11, the dynamics heads reading discrete actions one-hot) and a DQN Q head (a 3-layer MLP, as
+AIC's heads) in place of SAC's: the Huber TD loss of ``agents/dqn.py``, ``dqn_target`` with double Q
+and the buffer's n-step returns, a target Q head copied every ``target_update_every`` updates. The TD
+step runs on f^m in each representation step (Alg. 1 line 9: beta and the Q head) and, in the policy
+stage, on ``policy_encoder`` (the frozen f^o by default, Sec. 3.4). Neither encoder has a separate
+target network: f^m is the slow network and the policy stage's f^o is frozen (DQN's encoder target
+has no counterpart to follow). Acting is epsilon-greedy on the policy encoder's Q, evaluation at
+``eval_eps`` as DQN.
 """
 
 from __future__ import annotations
@@ -19,24 +22,19 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from visrep import accel
-from visrep.agents.aic import AIC, AICConfig
+from visrep.agents import aic_representation
+from visrep.agents.aic_representation import AICRepresentation
 from visrep.agents.dqn import DQNConfig, QHead, dqn_target, epsilon_at, explore
-from visrep.agents.networks import adam
-from visrep.agents.sac import optimizer_params
+from visrep.agents.networks import adam, evaluating
+from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_update_
-from visrep.analysis.oscillation import oscillation_metric
-from visrep.encoders.adaptor import MomentumAdaptorEncoder
-from visrep.encoders.pretrained import encoder_frozen
-from visrep.errors import ConfigError, check_finite
+from visrep.errors import ConfigError
 from visrep.types import Batch
 from visrep.utils import autocast
 
-# the keys each parent config validates (its own __post_init__ runs on them: one set of rules)
+# the keys DQNConfig validates (its own __post_init__ runs on them: one set of rules)
 DQN_KEYS = ("batch_size", "hidden_dim", "hidden_depth", "lr", "huber_delta", "double_q", "target_update_every",
             "target_tau", "eps_init", "eps_final", "eps_steps", "eval_eps")
-AIC_KEYS = ("momentum_tau", "momentum_convention", "momentum_update", "representation_td", "encoder_lr",
-            "trans_weight", "distill_eps", "dynamics_hidden_dim", "dynamics_state", "grad_clip", "oscillation_window")
 
 
 @dataclass(frozen=True)
@@ -47,11 +45,11 @@ class AICDQNConfig:
     name: str = "aic_dqn"
     batch_size: int = 32
     hidden_dim: int = 512
-    hidden_depth: int = 1
+    hidden_depth: int = 2  # a 3-layer MLP, as AIC's heads (Sec. 3.2: "Both two heads are implemented by 3-layer MLPs")
     lr: float = 1e-4  # the Q head (DQN's)
     adaptor_lr: float = 1e-4  # beta, trained by the TD loss (Eq. 3-4): DQN's rate, as AIC gives beta h_c's
     huber_delta: float = 1.0
-    double_q: bool = False  # online argmax on f^m's next state, target value (van Hasselt et al. 2016)
+    double_q: bool = False  # online argmax on the next state, target value (van Hasselt et al. 2016)
     target_update_every: int = 1000  # TD updates between target Q head updates
     target_tau: float = 1.0  # 1: hard copy (DQN)
     eps_init: float = 1.0
@@ -62,18 +60,25 @@ class AICDQNConfig:
     momentum_tau: float = 0.05
     momentum_convention: str = "printed"
     momentum_update: str = "representation_step"
-    representation_td: bool = False  # Alg. 1 line 9: a DQN TD step on beta inside each representation step
+    representation_td: bool = True  # Alg. 1 line 9: a DQN TD step on beta (and the Q head) in each representation step
+    policy_encoder: str = "online"  # online (the frozen f^o, Sec. 3.4) | momentum (f^m)
     encoder_lr: float = 1e-3
     trans_weight: float = 1.0
+    reward_weight: float = 1.0
+    state_weight: float = 1.0
+    dec_weight: float = 1.0
+    reward_scale: float = 1.0
     distill_eps: float = 1e-3
     dynamics_hidden_dim: int = 1024
     dynamics_state: bool = True
+    target_bn: str = "batch"
     grad_clip: float = 0.0  # the representation step's clip (AIC's); 0: off
+    term_grad_every: int = 10
     oscillation_window: int = 0  # > 0: the oscillation indicator of f^o's last conv over T representation steps
 
     def __post_init__(self) -> None:
         DQNConfig(**{key: getattr(self, key) for key in DQN_KEYS})
-        AICConfig(**{key: getattr(self, key) for key in AIC_KEYS})
+        aic_representation.check_keys(self)
         if self.adaptor_lr <= 0 or self.td_grad_clip < 0:
             raise ConfigError(f"agent.adaptor_lr={self.adaptor_lr} must be > 0 and agent.td_grad_clip="
                               f"{self.td_grad_clip} >= 0 (0: off)")
@@ -95,21 +100,13 @@ class OneHotActions(nn.Module):
     def loss(self, z: Tensor, action: Tensor, *args, **kwargs) -> tuple[Tensor, dict[str, float]]:
         return self.heads.loss(z, one_hot_actions(action, self.num_actions), *args, **kwargs)
 
+    def terms(self, z: Tensor, action: Tensor, *args, **kwargs) -> dict[str, Tensor]:
+        return self.heads.terms(z, one_hot_actions(action, self.num_actions), *args, **kwargs)
+
 
 class AICDQN:
-    """Online encoder f^o (``encoder``), momentum adaptor encoder f^m (``momentum``), the Q head
-    (``q``, target ``q_target``) on f^m's states, AIC's representation heads (``distillation``,
-    ``dynamics``) on f^o's. f^m is the slow network: no encoder target (as AIC's ``_target_q``)."""
-
-    # AIC's policy-agnostic half, shared as AIC's own functions (not copied, not inherited): they read
-    # encoder, momentum, distillation, dynamics, inputs, representation_opt, frozen and cfg's AIC keys;
-    # representation_td calls this class's _td_step.
-    set_encoder_trainable = AIC.set_encoder_trainable
-    sync_momentum = AIC.sync_momentum
-    representation_update = AIC.representation_update
-    _update_momentum = AIC._update_momentum
-    _encode = AIC._encode
-    _step = AIC._step
+    """The representation part ``rep`` (as AIC's) and the Q head (``q``, target ``q_target``), which reads
+    f^m in the representation step's TD step and ``rep.policy_encoder`` in the policy stage and when acting."""
 
     def __init__(self, cfg: AICDQNConfig, encoder: nn.Module, obs_shape: tuple, action_space, device: torch.device,
                  distillation: nn.Module, dynamics: nn.Module, precision: str = "fp32", channels_last: bool = False):
@@ -117,21 +114,30 @@ class AICDQN:
             raise ConfigError(f"agent.name=aic_dqn needs Discrete actions, got {action_space}; use agent.name=aic")
         self.cfg, self.device, self.precision = cfg, torch.device(device), precision
         self.num_actions = int(action_space.n)
-        self.inputs = accel.InputPath(precision, channels_last, obs_shape)
-        self.encoder = encoder.to(self.device)
-        self.frozen = encoder_frozen(encoder)
-        self.momentum = MomentumAdaptorEncoder(self.encoder).to(self.device)
+        self.rep = AICRepresentation(cfg, encoder, obs_shape, device, distillation, dynamics, precision,
+                                     channels_last)
         self.q = QHead(self.momentum.repr_dim, self.num_actions, cfg.hidden_dim, cfg.hidden_depth).to(self.device)
         self.q_target = copy.deepcopy(self.q).requires_grad_(False)
-        self.distillation, self.dynamics = distillation.to(self.device), dynamics.to(self.device)
-        self.inputs.place(self.encoder, self.momentum)
         self.q_opt = adam([{"params": list(self.q.parameters())},
                            {"params": list(self.momentum.adaptors.parameters()), "lr": cfg.adaptor_lr}], lr=cfg.lr)
-        # every online parameter, frozen or not: Adam skips those without a gradient (as AIC)
-        self.representation_opt = adam(list(self.encoder.parameters()) + list(self.distillation.parameters())
-                                       + list(self.dynamics.parameters()), lr=cfg.encoder_lr)
-        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)  # read by AIC's step
         self.updates = 0
+
+    encoder = property(lambda self: self.rep.encoder)
+    momentum = property(lambda self: self.rep.momentum)
+    distillation = property(lambda self: self.rep.distillation)
+    dynamics = property(lambda self: self.rep.dynamics)
+    representation_opt = property(lambda self: self.rep.opt)
+    frozen = property(lambda self: self.rep.frozen)
+    inputs = property(lambda self: self.rep.inputs)
+
+    def set_encoder_trainable(self, trainable: bool) -> None:
+        self.rep.set_encoder_trainable(trainable)
+
+    def sync_momentum(self) -> bool:
+        return self.rep.sync_momentum()
+
+    def _encode(self, encoder: nn.Module, obs: Tensor) -> Tensor:
+        return self.rep.encode(encoder, obs)
 
     def _q_values(self, q: nn.Module, z: Tensor) -> Tensor:
         with autocast(self.device, self.precision):
@@ -139,26 +145,37 @@ class AICDQN:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
-        """Epsilon-greedy on Q(f^m(obs), .): the policy the TD loss trains."""
+        """Epsilon-greedy on Q(policy encoder(obs), .)."""
         random_action = explore(self.cfg.eval_eps if eval_mode else epsilon_at(self.cfg, step), self.num_actions)
         if random_action is not None:
             return random_action
         obs_t = torch.as_tensor(obs, device=self.device).unsqueeze(0)
-        q = self._q_values(self.q, self._encode(self.momentum, obs_t))
+        encoder = self.rep.policy_encoder
+        with evaluating(encoder):
+            q = self._q_values(self.q, self._encode(encoder, obs_t))
         return np.asarray(q.argmax(dim=1)[0].item(), dtype=np.int64)
+
+    @torch.no_grad()
+    def probe(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """(states, greedy actions) of the policy on a fixed batch (the loop's drift columns)."""
+        encoder = self.rep.policy_encoder
+        with evaluating(encoder):
+            z = self._encode(encoder, obs.to(self.device))
+        return z, self._q_values(self.q, z).argmax(dim=1)
 
     # ------------------------------------------------------------------ policy stage (Eq. 3-6, DQN critic)
     def update(self, batch: Batch, step: int) -> dict[str, float]:
-        """One TD step: Huber loss of Q(f^m(s))[a] against the target trains beta and the Q head only;
-        f^o and theta^m are in no graph here. Then the target Q head's update when due."""
-        return self._td_step(batch.to(self.device), step)
+        """One TD step on the policy encoder's states (the frozen f^o: the Q head only; f^m: also beta),
+        then the target Q head's update when due."""
+        return self._td_step(batch.to(self.device), step, self.rep.policy_encoder)
 
-    def _td_step(self, batch: Batch, step: int) -> dict[str, float]:
-        target_q = self._target_q(batch)
-        z = self._encode(self.momentum, batch.obs)  # grad reaches the adaptors only (theta^m: no grad)
+    def _td_step(self, batch: Batch, step: int, encoder: nn.Module) -> dict[str, float]:
+        target_q = self._target_q(batch, encoder)
+        with torch.no_grad() if encoder is self.encoder else torch.enable_grad(), evaluating(encoder):
+            z = self._encode(encoder, batch.obs)  # f^m: grad reaches the adaptors only (theta^m: no grad)
         q = self._q_values(self.q, z).gather(1, batch.action.long().view(-1, 1))
         loss = F.huber_loss(q, target_q, delta=self.cfg.huber_delta)
-        self._td_optimise(loss)
+        guarded_step([self.q_opt], loss, "critic/loss", "an AIC-DQN TD update", self.cfg.td_grad_clip)
         self.updates += 1
         if self.updates % self.cfg.target_update_every == 0:
             soft_update_(self.q_target, self.q, self.cfg.target_tau)
@@ -166,21 +183,17 @@ class AICDQN:
                 "explore/epsilon": epsilon_at(self.cfg, step)}
 
     @torch.no_grad()
-    def _target_q(self, batch: Batch) -> Tensor:
-        """r + discount Q'(f^m(s'), a*), a* by Q' (DQN) or by the online Q head (double Q), both on f^m."""
-        next_z = self._encode(self.momentum, batch.next_obs)
+    def _target_q(self, batch: Batch, encoder: nn.Module) -> Tensor:
+        """r + discount Q'(s', a*), a* by Q' (DQN) or by the online Q head (double Q), s' from ``encoder``."""
+        with evaluating(encoder):
+            next_z = self._encode(encoder, batch.next_obs)
         next_q_online = self._q_values(self.q, next_z) if self.cfg.double_q else None
         return dqn_target(batch.reward, batch.discount, self._q_values(self.q_target, next_z), next_q_online)
 
-    def _td_optimise(self, loss: Tensor) -> None:
-        """Gradients for the Q head and beta only; DQN's clip (``td_grad_clip``)."""
-        check_finite(loss.item(), "critic/loss", "an AIC-DQN TD update")  # before backward
-        self.q_opt.zero_grad(set_to_none=True)
-        params = optimizer_params([self.q_opt])
-        loss.backward(inputs=params)
-        if self.cfg.td_grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(params, self.cfg.td_grad_clip)
-        self.q_opt.step()
+    # ------------------------------------------------------------------ representation stage (Eq. 7-14)
+    def representation_update(self, batch: Batch, step: int) -> dict[str, float]:
+        """Alg. 1 lines 8-11 (``AICRepresentation.update``), line 9 being this agent's DQN TD step on f^m."""
+        return self.rep.update(batch.to(self.device), step, self._td_step)
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> dict[str, nn.Module]:
@@ -191,15 +204,17 @@ class AICDQN:
         """A loaded online encoder is copied into theta^m too (the adaptors stay as they are)."""
         return {"encoder": [(self.momentum.momentum, self.encoder)], "critic": [(self.q_target, self.q)]}
 
-    MODULES = ("encoder", "momentum", "q", "q_target", "distillation", "dynamics")
-    OPTIMIZERS = ("q_opt", "representation_opt")
+    MODULES = ("q", "q_target")
+    OPTIMIZERS = ("q_opt",)
 
     def state_dict(self) -> dict:
-        state = {key: getattr(self, key).state_dict() for key in self.MODULES + self.OPTIMIZERS}
+        state = self.rep.state_dict()
+        state.update({key: getattr(self, key).state_dict() for key in self.MODULES + self.OPTIMIZERS})
         state["updates"] = torch.tensor(self.updates)
         return state
 
     def load_state_dict(self, state: dict) -> None:
+        self.rep.load_state_dict(state)
         for key in self.MODULES + self.OPTIMIZERS:
             getattr(self, key).load_state_dict(state[key])
         self.updates = int(state["updates"])
@@ -213,11 +228,7 @@ def make_aic_dqn(cfg: AICDQNConfig, encoder: nn.Module, obs_shape: tuple, action
                           "heads); set objective.name=none")
     if not hasattr(action_space, "n"):
         raise ConfigError(f"agent.name=aic_dqn needs Discrete actions, got {action_space}; use agent.name=aic")
-    from visrep.objectives.dynamics import DynamicsHeads
-    from visrep.objectives.topology import TopologyDistillation
-
-    distillation = TopologyDistillation(encoder.repr_dim, cfg.distill_eps)
     num_actions = int(action_space.n)
-    heads = DynamicsHeads(encoder.repr_dim, num_actions, tuple(obs_shape), cfg.dynamics_hidden_dim)
+    distillation, heads = aic_representation.build_heads(cfg, encoder, num_actions, obs_shape)
     return AICDQN(cfg, encoder, obs_shape, action_space, device, distillation, OneHotActions(heads, num_actions),
                   precision, channels_last)

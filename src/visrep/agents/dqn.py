@@ -209,7 +209,9 @@ class DQN:
         return target.view(k, size, 1).mean(0)
 
     def _objective_batch(self, batch: Batch) -> Batch:
-        """The batch objectives read: discrete actions as one-hot float rows (B, A), as Box actions."""
+        """The batch objectives read: the one-step view (``Batch.transition``: a dynamics head sees r_t and
+        o_{t+1}, not the n-step return), discrete actions as one-hot float rows (B, A), as Box actions."""
+        batch = batch.transition()
         return replace(batch, action=F.one_hot(batch.action.long().view(-1), self.num_actions).float())
 
     def _step(self, loss: Tensor) -> dict[str, float]:

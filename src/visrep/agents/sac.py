@@ -377,9 +377,11 @@ class SAC:
         else:  # the joint step: critic loss + aux_weight * objective loss, one backward (the pretrain step's shape)
             check_finite(critic_loss, "critic/loss", "a SAC update")
             diagnostics: dict[str, float] = {}
-            metrics = objective_step(self.objective, self.encoder, batch, optimizers, z=z[:size], extra_loss=loss,
-                                     weight=cfg.aux_weight, grad_clip=cfg.grad_clip, clip_per_optimizer=True,
-                                     precision=self.precision, name="critic/total_loss", where="a SAC update",
+            # the one-step view: a dynamics head (DeepMDP, DBC, sac_aux) reads r_t and o_{t+1} whatever n is
+            metrics = objective_step(self.objective, self.encoder, batch.transition(), optimizers, z=z[:size],
+                                     extra_loss=loss, weight=cfg.aux_weight, grad_clip=cfg.grad_clip,
+                                     clip_per_optimizer=True, precision=self.precision, name="critic/total_loss",
+                                     where="a SAC update",
                                      before_step=lambda: diagnostics.update(self.oscillation(),
                                                                             **self._critic_grad_norms()))
             metrics.update(diagnostics)

@@ -162,6 +162,25 @@ STUDIES: dict[str, dict] = {
         "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in _AIC_FIG6], "seeds": "1-5",
                   "overrides": ["frames=500000", "eval_every_frames=10000"]},
     },
+    "aic/mechanism-cartpole": {
+        "about": "AIC's mechanism at CPU scale (issue 29): on cartpole_swingup from pixels, does AIC with the paper's "
+                 "defaults recover what the heavy encoder costs SAC? SAC quarter-width ResNet-18 (expected to "
+                 "degrade), AIC with the same ResNet-18, AIC w/o L_trans, AIC with initial decoupling only, and SAC "
+                 "Conv-4 as the light reference; IQM with 95 % CIs, P(AIC > SAC), the oscillation indicator and the "
+                 "weight-space path of each run's encoder",
+        "report": ["--stats", "--oscillation", "--trajectory"],
+        # precision: fp32 + channels_last, the fastest path on an AVX2-only CPU, where bf16 runs 5-70x slower
+        # (docs/results.md); the heavy arms first, so an interrupted sweep has complete arms to compare
+        "quick": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in
+                              ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18")],
+                  "seeds": "1-5",
+                  "overrides": ["frames=30000", "precision=fp32", "channels_last=true",
+                                "trajectory_every_frames=2500", "torch_threads=1"]},
+        "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in
+                              ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18")],
+                  "seeds": "1-5",
+                  "overrides": ["frames=500000", "eval_every_frames=10000", "trajectory_every_frames=10000"]},
+    },
     "aic/heavy-cartpole": {
         "about": "AIC study's heavy-encoder comparison (Figs. 1b / 8) on cartpole_swingup from pixels: AIC vs SAC vs "
                  "SAC + auxiliary, each with Conv-4 and ResNet-18, the oscillation indicator of the trained "

@@ -73,6 +73,7 @@ class ReplayBuffer:
         action_dtype=np.float32,
         seed: int = 0,
         source: str = "the env",
+        one_step_view: bool = True,
     ) -> None:
         if frame_stack < 1 or n_step < 1:
             raise ValueError(f"frame_stack and n_step must be >= 1, got {frame_stack} and {n_step}")
@@ -89,6 +90,8 @@ class ReplayBuffer:
         self.gamma = float(gamma)
         self.frame_dtype = np.dtype(frame_dtype)
         self.source = source  # named by the non-finite guard in add()
+        # n > 1: batches also carry the one-step view (Batch.transition) that dynamics heads read
+        self.one_step_view = bool(one_step_view) and self.n_step > 1
         self.action_dtype = np.dtype(action_dtype)
         self._frames = np.zeros((capacity, *self.frame_shape), self.frame_dtype)
         self._ep_start = np.zeros(capacity, np.int64)
@@ -200,7 +203,8 @@ class ReplayBuffer:
 
     # ---------------------------------------------------------------- sampling
     def sample(self, batch_size: int) -> Batch:
-        """A uniform batch of n-step transitions as CPU tensors.
+        """A uniform batch of n-step transitions as CPU tensors (with n > 1, ``one_step`` holds the
+        one-step view of the same transitions, ``Batch.transition()``).
 
         obs, next_obs: frame_dtype (B, C*S, H, W) for (C, H, W) frames, (B, D*S) for (D,) frames,
         oldest frame first. action: (B, *action_shape). reward, discount: float32 (B, 1).
@@ -224,15 +228,24 @@ class ReplayBuffer:
         slots = idx % self.capacity
         ep_start = self._ep_start[slots]
         reward, discount, steps = self._n_step(idx)
-        # one gather for obs and next_obs: a single allocation, split into two contiguous halves
-        both = self._stack(np.concatenate([idx, idx + steps]), np.concatenate([ep_start, ep_start]))
-        obs, next_obs = np.split(both, 2)
+        ends = [idx, idx + steps]
+        if self.one_step_view:  # the one-step view of the same indices: o_{t+1} beside o_{t+n}
+            reward1, discount1, steps1 = self._n_step(idx, 1)
+            ends.append(idx + steps1)
+        # one gather for obs and next_obs (and o_{t+1}): a single allocation, split into contiguous parts
+        parts = np.split(self._stack(np.concatenate(ends), np.concatenate([ep_start] * len(ends))), len(ends))
+        obs, action = torch.from_numpy(parts[0]), torch.from_numpy(self._action[(idx + 1) % self.capacity])
+        one_step = None
+        if self.one_step_view:
+            one_step = Batch(obs=obs, action=action, reward=torch.from_numpy(reward1[:, None]),
+                             discount=torch.from_numpy(discount1[:, None]), next_obs=torch.from_numpy(parts[2]))
         return Batch(
-            obs=torch.from_numpy(obs),
-            action=torch.from_numpy(self._action[(idx + 1) % self.capacity]),
+            obs=obs,
+            action=action,
             reward=torch.from_numpy(reward[:, None]),
             discount=torch.from_numpy(discount[:, None]),
-            next_obs=torch.from_numpy(next_obs),
+            next_obs=torch.from_numpy(parts[1]),
+            one_step=one_step,
         )
 
     def mc_returns(self, idx: np.ndarray) -> np.ndarray:
@@ -293,8 +306,9 @@ class ReplayBuffer:
         frames = self._frames[frame_idx]  # (B, S, *frame_shape), a fresh contiguous copy
         return frames.reshape(len(idx), -1, *self.frame_shape[1:])
 
-    def _n_step(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """n-step reward, discount and step count m for transitions at absolute frames idx (B,).
+    def _n_step(self, idx: np.ndarray, n: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n-step reward, discount and step count m for transitions at absolute frames idx (B,)
+        (n: the buffer's ``n_step`` unless given; 1 builds the one-step view).
 
         reward = sum_{k<m} gamma^k r_{t+k}, m = min(n, steps to the episode's end); discount =
         gamma^m, or 0 if the episode terminated within the m steps.
@@ -304,7 +318,7 @@ class ReplayBuffer:
         steps = np.zeros(len(idx), np.int64)
         alive = np.ones(len(idx), bool)  # the episode has not ended before step k
         terminal = np.zeros(len(idx), bool)
-        for k in range(self.n_step):  # a loop over n, not over the batch
+        for k in range(self.n_step if n is None else n):  # a loop over n, not over the batch
             slot = (idx + k + 1) % self.capacity  # step t+k arrives at frame t+k+1
             reward += np.where(alive, self.gamma**k * self._reward[slot], 0.0)
             steps += alive

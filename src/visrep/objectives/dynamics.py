@@ -96,14 +96,10 @@ class DynamicsHeads(nn.Module):
         self.transition = head_mlp(repr_dim + action_dim, hidden_dim, repr_dim)
         self.decoder = UpsampleDecoder(repr_dim, (out_channels, height, width), decoder_channels)
 
-    def loss(
-        self, z: Tensor, action: Tensor, reward: Tensor, next_z: Tensor, next_obs: Tensor, transition: bool = True
-    ) -> tuple[Tensor, dict[str, float]]:
-        """z: (B, D) s_t with grad; action: (B, A); reward: (B, 1); next_z: (B, D) s_{t+1} (detached
-        here); next_obs: (B, C, H, W) pixels o_{t+1}. ``transition=False`` leaves out L_state, the
-        latent transition term of Eq. 12 (P still feeds the decoder). The "AIC w/o L_trans" ablation
-        drops the *topology* term, which is ``TopologyDistillation``'s, not this one.
-        Returns L_reward + [L_state] + L_dec and ``dynamics/*`` metrics."""
+    def terms(self, z: Tensor, action: Tensor, reward: Tensor, next_z: Tensor, next_obs: Tensor) -> dict[str, Tensor]:
+        """z: (B, D) s_t with grad; action: (B, A); reward: (B, 1) r_t; next_z: (B, D) s_{t+1} (detached
+        here); next_obs: (B, C, H, W) pixels o_{t+1} — one-step quantities (``Batch.transition``).
+        Returns the three fp32 scalars {"reward": L_reward, "state": L_state, "dec": L_dec}."""
         state_action = torch.cat([z, action.to(z.dtype)], dim=1)
         next_pred = self.transition(state_action).float()
         target = next_obs if self.target == "stack" else latest_frame(next_obs, self.frame_channels)
@@ -111,6 +107,17 @@ class DynamicsHeads(nn.Module):
             self.reward(state_action).float(), reward.float(), next_pred, next_z.detach().float(),
             self.decoder(next_pred.to(z.dtype)).float(), pixel_target(target),
         )
+        return {"reward": l_reward, "state": l_state, "dec": l_dec}
+
+    def loss(
+        self, z: Tensor, action: Tensor, reward: Tensor, next_z: Tensor, next_obs: Tensor, transition: bool = True
+    ) -> tuple[Tensor, dict[str, float]]:
+        """``terms`` summed unweighted (Eq. 12-13). ``transition=False`` leaves out L_state, the
+        latent transition term of Eq. 12 (P still feeds the decoder). The "AIC w/o L_trans" ablation
+        drops the *topology* term, which is ``TopologyDistillation``'s, not this one.
+        Returns L_reward + [L_state] + L_dec and ``dynamics/*`` metrics."""
+        t = self.terms(z, action, reward, next_z, next_obs)
+        l_reward, l_state, l_dec = t["reward"], t["state"], t["dec"]
         loss = l_reward + l_dec + (l_state if transition else 0.0)
         return loss, {
             "dynamics/loss": loss.item(),

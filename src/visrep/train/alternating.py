@@ -39,6 +39,7 @@ from visrep.config import Config
 from visrep.errors import CheckpointError, ConfigError
 from visrep.train.builders import build_parts, build_replay
 from visrep.train.divergence import DivergenceGuard
+from visrep.train.drift import drift_columns
 from visrep.train.evaluate import episode_seed
 from visrep.train.session import Session, replay_step
 from visrep.utils import generator_state, set_generator_state
@@ -60,6 +61,7 @@ class AlternateConfig:
     convergence_key: str = "representation/loss"  # representation_update metric the rule reads (AIC: Eq. 14)
     policy_updates: int = 5_000  # agent.update steps per policy stage (S in Alg. 1)
     checkpoint_every_updates: int = 0  # also checkpoint inside stages; 0: stage ends / episode ends only
+    drift_probe: int = 256  # transitions of the fixed batch whose feature / action drift epochs.csv logs; 0: off
 
     def __post_init__(self) -> None:
         for key in ("collect_frames", "min_epochs", "max_epochs", "policy_updates"):
@@ -67,8 +69,8 @@ class AlternateConfig:
                 raise ValueError(f"alternate.{key}={getattr(self, key)} must be >= 1")
         if self.min_epochs > self.max_epochs:
             raise ValueError(f"alternate.min_epochs={self.min_epochs} exceeds alternate.max_epochs={self.max_epochs}")
-        if self.batch_size < 0 or self.checkpoint_every_updates < 0 or self.tolerance < 0:
-            raise ValueError("alternate.batch_size, checkpoint_every_updates and tolerance must be >= 0")
+        if self.batch_size < 0 or self.checkpoint_every_updates < 0 or self.tolerance < 0 or self.drift_probe < 0:
+            raise ValueError("alternate.batch_size, checkpoint_every_updates, tolerance and drift_probe must be >= 0")
 
 
 def epoch_batches(order: np.ndarray, batch_size: int) -> list[np.ndarray]:
@@ -106,6 +108,10 @@ class AlternatingTrainer:
         self.frame_channels = self.replay.frame_shape[0]
         self.rng = np.random.default_rng(cfg.seed)  # seed-phase actions and epoch orders
         self.order = np.zeros(0, np.int64)  # the current epoch's permutation of buffer indices
+        # the drift probe: fixed transitions of this representation stage and the policy's view of them
+        # at its start (agents with a ``probe`` method; docs/methods/alternating.md)
+        self.probe_idx = np.zeros(0, np.int64)
+        self.probe_start: tuple[torch.Tensor, torch.Tensor] | None = None
         self.sums: dict[str, list[float]] = defaultdict(lambda: [0.0, 0])  # running means of a stage / epoch
         self.guard = DivergenceGuard.from_config(cfg, self.action_repeat)  # None: no Q to bound
 
@@ -118,6 +124,9 @@ class AlternatingTrainer:
                  "stage_sums": {k: list(v) for k, v in self.sums.items()}}
         if self.guard is not None:
             extra["divergence_guard"] = self.guard.state_dict()
+        if self.probe_start is not None:
+            extra["drift_probe"] = {"idx": torch.from_numpy(self.probe_idx.copy()), "z": self.probe_start[0],
+                                    "action": self.probe_start[1]}
         return self.session.save(self.agent, extra, replay=self.replay)
 
     def _restore(self, state: dict) -> None:
@@ -126,6 +135,10 @@ class AlternatingTrainer:
         self.sums.update({k: [float(v[0]), int(v[1])] for k, v in state["stage_sums"].items()})
         if self.guard is not None and "divergence_guard" in state:
             self.guard.load_state_dict(state["divergence_guard"])
+        if "drift_probe" in state:
+            probe = state["drift_probe"]
+            self.probe_idx = probe["idx"].numpy().astype(np.int64)
+            self.probe_start = (probe["z"], probe["action"])
         replay_file = checkpoint.replay_path(Path(state["path"]))
         if not replay_file.is_file():
             raise CheckpointError(f"{replay_file} is missing: the alternating paradigm cannot resume without its "
@@ -183,6 +196,7 @@ class AlternatingTrainer:
         if c["stage"] == REPRESENT:
             self.agent.set_encoder_trainable(True)
             self.order = self.replay.epoch_indices(self.rng)
+            self._start_probe()
             return
         if c["stage"] == POLICY or initial_done:
             if hasattr(self.agent, "sync_momentum"):
@@ -191,6 +205,21 @@ class AlternatingTrainer:
         if c["stage"] == COLLECT:  # collection acts with the frozen encoder of the policy just trained
             c["cycle"] += 1
             c["collect_until"] = self.cfg.frames if initial_done else c["frame"] + self.alt.collect_frames
+
+    def _start_probe(self) -> None:
+        """Fix the probe (the first ``drift_probe`` transitions of the stage's first epoch order, sorted:
+        no random draw) and record what the policy reads on it before the stage moves the encoder."""
+        self.probe_start = None
+        if not self.alt.drift_probe or not hasattr(self.agent, "probe"):
+            return
+        self.probe_idx = np.sort(self.order[: self.alt.drift_probe])
+        self.probe_start = tuple(t.cpu() for t in self.agent.probe(self.replay.sample_at(self.probe_idx).obs))
+
+    def _drift(self) -> dict[str, float]:
+        if self.probe_start is None:
+            return {}
+        now = tuple(t.cpu() for t in self.agent.probe(self.replay.sample_at(self.probe_idx).obs))
+        return drift_columns(self.probe_start, now)
 
     def _update_done(self, metrics: dict) -> bool:
         """Finite check, running means, periodic checkpoint; True when the loop must stop now."""
@@ -237,7 +266,7 @@ class AlternatingTrainer:
         self.session.logger.log("epochs", c["frame"], {
             "cycle": c["cycle"], "epoch": c["epoch"], "transitions": len(self.order),
             "updates": c["epoch_loss_count"], "loss": loss, "improvement": improvement, "converged": int(done),
-            **self._means()})
+            **self._means(), **self._drift()})
         c["prev_epoch_loss"], c["epoch_loss_sum"], c["epoch_loss_count"], c["position"] = loss, 0.0, 0, 0
         self.sums.clear()
         if not done:

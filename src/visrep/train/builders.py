@@ -76,7 +76,18 @@ def build_replay(cfg: Config, env):
     action_shape, action_dtype = action_spec(env.action_space)
     return ReplayBuffer(cfg.replay.capacity, frame_shape(obs_space.shape, frame_stack), frame_stack, action_shape,
                         n_step=cfg.replay.n_step, gamma=cfg.replay.gamma, frame_dtype=obs_space.dtype,
-                        action_dtype=action_dtype, seed=cfg.seed, source=f"env '{cfg.env.name}'")
+                        action_dtype=action_dtype, seed=cfg.seed, source=f"env '{cfg.env.name}'",
+                        one_step_view=needs_one_step_view(cfg))
+
+
+# agents whose own representation step has dynamics heads (AIC Eq. 12-13); any objective may have one too
+ONE_STEP_AGENTS = ("aic", "aic_dqn")
+
+
+def needs_one_step_view(cfg: Config) -> bool:
+    """Whether sampled n-step batches must carry their one-step view (``Batch.transition``): an agent with
+    dynamics heads or any auxiliary objective. Others skip the extra o_{t+1} gather (DrQ-v2 at n = 3)."""
+    return cfg.agent.name in ONE_STEP_AGENTS or cfg.objective.name != "none"
 
 
 @dataclass
