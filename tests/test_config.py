@@ -75,3 +75,17 @@ def test_budgets_and_intervals_must_be_positive(key, value, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert f"{key}={value} must be positive" in err and "\n" not in err
     assert not list(tmp_path.rglob("config.yaml"))  # refused before a run dir is made
+
+
+def test_precision_auto_follows_the_probed_bf16_speed_not_a_feature_list(monkeypatch):
+    from visrep.accel import mlp_update
+    from visrep.utils import resolve_precision
+
+    monkeypatch.setattr(mlp_update, "bf16_speedup", lambda device_type, n: 0.05)  # an AVX2-only CPU emulates bf16
+    assert resolve_precision("auto", "cpu") == "fp32"
+    monkeypatch.setattr(mlp_update, "bf16_speedup", lambda device_type, n: 4.9)  # AMX / AVX512-BF16
+    assert resolve_precision("auto", "cpu") == "bf16"
+    assert resolve_precision("fp32", "cpu") == "fp32" and resolve_precision("bf16", "cpu") == "bf16"
+    assert config.load("quick").precision == "auto"
+    with pytest.raises(config.ConfigError):
+        config.load("quick", ["precision=fp16"])

@@ -86,16 +86,17 @@ def test_dry_run_lists_every_stage_with_placeholders_and_cost(tmp_path, monkeypa
     assert not out.exists()
 
 
-def test_imitation_table1_quick_plan_passes_bf16_to_bc_only():
+def test_imitation_table1_quick_plan_passes_auto_precision_to_bc_only():
     spec, trials = reproduce.plan("imitation/table1", "quick")
     by_preset = {}
     for trial in trials:
         by_preset.setdefault(trial["preset"], []).append(trial)
     assert len(by_preset["imitation/cartpole_swingup-knn-quick"]) == 2 * 2 * 3 * 3  # metric x weighting x 3 SSL x seeds
     assert len(by_preset["imitation/cartpole_swingup-bc-quick"]) == 3 * 3
-    assert all("precision=bf16" in t["overrides"] for t in by_preset["imitation/cartpole_swingup-abc-crop-quick"])
+    assert all("precision=auto" in t["overrides"] for t in by_preset["imitation/cartpole_swingup-abc-crop-quick"])
     (expert,) = by_preset["imitation/cartpole_swingup-expert-quick"]
-    assert "precision=bf16" not in expert["overrides"]  # the state expert's compiled update refuses bf16
+    # the state expert's compiled update refuses bf16 (which auto may choose)
+    assert not any(o.startswith("precision=") for o in expert["overrides"])
 
 
 def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeypatch, capsys):

@@ -30,7 +30,8 @@ class TrainConfig:
     paradigm: str = "off_policy"  # a row of registry.PARADIGMS (off_policy | on_policy | ...)
     seed: int = 1
     device: str = "cpu"  # cpu | cuda | cuda:N | auto
-    precision: Literal["fp32", "bf16"] = "fp32"  # bf16 autocast for network passes (CPU and GPU)
+    precision: Literal["fp32", "bf16", "auto"] = "fp32"  # bf16 autocast for network passes (CPU and GPU);
+    # auto: bf16 where this device runs it faster than fp32 (probed, utils.resolve_precision), else fp32
     channels_last: bool = False
     frames: int = 100_000
     seed_frames: int = 4_000  # random-policy frames before learning starts

@@ -49,6 +49,22 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+# bf16 must beat fp32 by this factor on a probe matmul for precision=auto to choose it
+BF16_AUTO_SPEEDUP = 1.2
+
+
+def resolve_precision(precision: str, device: torch.device | str) -> str:
+    """``precision`` fp32 | bf16 as given; ``auto``: bf16 where a probe matmul runs at least
+    ``BF16_AUTO_SPEEDUP`` times faster in bf16 than in fp32 on ``device`` (AMX or AVX512-BF16 CPUs, recent
+    GPUs), else fp32 (an AVX2-only CPU emulates bf16 at a fraction of fp32's speed). Probed once per process
+    (``accel.bf16_speedup``), never read from a list of CPU features; ``visrep doctor`` prints the choice."""
+    if precision != "auto":
+        return precision
+    from visrep.accel.mlp_update import bf16_speedup
+
+    return "bf16" if bf16_speedup(torch.device(device).type, 512) >= BF16_AUTO_SPEEDUP else "fp32"
+
+
 def autocast(device: torch.device, precision: str):
     """bf16 autocast context for network passes on CPU or GPU; a no-op for fp32."""
     if precision == "bf16":

@@ -15,6 +15,7 @@ def main(args: argparse.Namespace) -> int:
 
     from visrep import accel
     from visrep.envs.doctor import check_suites
+    from visrep.utils import resolve_precision
 
     report = {
         "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
@@ -23,6 +24,7 @@ def main(args: argparse.Namespace) -> int:
         "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "cuda": torch.cuda.is_available(),
         "bf16_matmul_speedup": accel.bf16_speedup("cpu", 1024),
+        "precision_auto": resolve_precision("auto", "cpu"),  # what precision=auto (the quick preset) runs here
         "native_kernels": accel.status(),  # a failed build: its first error and the log path
         "carla_server": carla_server_status(),  # reachable? (VISREP_CARLA_HOST / VISREP_CARLA_PORT)
         "suites": check_suites(),

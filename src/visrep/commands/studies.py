@@ -30,7 +30,7 @@ def imitation_table1(quick: bool) -> dict:
     q = "-quick" if quick else ""
     # BC / ABC honour bf16 + channels_last, the setting their quick presets were run at (docs/results.md);
     # kNN trains nothing, and the state expert's compiled SAC update refuses precision=bf16
-    fast = ["precision=bf16", "channels_last=true"] if quick else []
+    fast = ["precision=auto", "channels_last=true"] if quick else []
     demos = "imitate.dataset={expert}"
     task = "imitation/cartpole_swingup"
     return {"stages": [
@@ -50,11 +50,11 @@ def carracing_table(quick: bool) -> dict:
     q = "-quick" if quick else ""
     # the CPU-scale budget of carracing/ppo-raw-quick, in bf16 as the CPU runs of docs/results.md
     budget = (["frames=64000", "eval_every_frames=16000", "eval_episodes=2", "checkpoint_every_frames=0",
-               "env.no_progress_steps=20", "agent.rollout_steps=1000", "precision=bf16"] if quick else [])
+               "env.no_progress_steps=20", "agent.rollout_steps=1000", "precision=auto"] if quick else [])
     seeds = "1-2" if quick else "1-6"
     stages = [stage("collect", "collect", ["carracing/collect-random"])]
     stages += [stage(f"pretrain-{o}", "pretrain", [f"carracing/pretrain-{o}{q}"],
-                     ["pretrain.dataset={collect}", *(["precision=bf16"] if quick else [])])
+                     ["pretrain.dataset={collect}", *(["precision=auto"] if quick else [])])
                for o in _CARRACING_PRETRAIN]
     stages.append(stage("ppo", "sweep", ["carracing/ppo-raw", "carracing/ppo-random-cnn"], budget, seeds))
     stages += [stage(f"ppo-{o}", "sweep", [f"carracing/ppo-{o}"], [f"encoder.checkpoint={{pretrain-{o}}}", *budget],
@@ -85,7 +85,7 @@ def walker_drq_divergence(quick: bool) -> dict:
     """Issue 12's ablations of the diverging DrQ run on walker_walk (docs/methods/sac.md, "Divergence
     audit"): the recorded command from scratch, then one change at a time, every run with the
     instruments on (``agent.diagnostics``); 100k frames each (the divergence began at ~30k)."""
-    base = ["frames=100000", "agent.batch_size=128", "agent.k_target=1", "agent.m_q=1", "precision=bf16",
+    base = ["frames=100000", "agent.batch_size=128", "agent.k_target=1", "agent.m_q=1", "precision=auto",
             "channels_last=true", "env.render=fast", "agent.diagnostics=true", "checkpoint_every_frames=10000"]
     seeds = "1" if quick else "1-3"
     changes = {
@@ -189,7 +189,7 @@ STUDIES: dict[str, dict] = {
         # quick: ResNet-18 at quarter width (the presets), 30k frames, bf16 + channels_last (docs/results.md)
         "quick": {"presets": [f"aic/cartpole_swingup-{m}{e}-quick" for m in ("aic", "sac", "sac-aux")
                               for e in ("", "-resnet18")], "seeds": "1-2",
-                  "overrides": ["frames=30000", "precision=bf16", "channels_last=true",
+                  "overrides": ["frames=30000", "precision=auto", "channels_last=true",
                                 "trajectory_every_frames=2500"]},
         "paper": {"presets": [f"aic/cartpole_swingup-{m}{e}-quick" for m in ("aic", "sac", "sac-aux")
                               for e in ("", "-resnet18")], "seeds": "1-5",

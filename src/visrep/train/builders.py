@@ -15,6 +15,7 @@ import torch
 
 from visrep import registry
 from visrep.config import Config
+from visrep.utils import resolve_precision
 
 EVAL_SEED_OFFSET = 10_000  # evaluation episodes never share a seed with training ones
 
@@ -64,7 +65,7 @@ def build_agent(cfg: Config, obs_space, action_space, device: torch.device):
     objective = registry.factory("objective", cfg.objective.name)(cfg.objective, encoder, obs_shape, action_shape)
     make_agent = registry.factory("agent", cfg.agent.name)
     return make_agent(cfg.agent, encoder, obs_shape, action_space, device, objective=objective,
-                      precision=cfg.precision, channels_last=cfg.channels_last)
+                      precision=resolve_precision(cfg.precision, device), channels_last=cfg.channels_last)
 
 
 def build_replay(cfg: Config, env):

@@ -122,6 +122,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     from visrep.utils import (
         generator_state,
         resolve_device,
+        resolve_precision,
         rng_state,
         seed_everything,
         set_generator_state,
@@ -133,6 +134,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         torch.set_num_threads(cfg.torch_threads)
     seed_everything(cfg.seed)
     device = resolve_device(cfg.device)
+    precision = resolve_precision(cfg.precision, device)
     dataset = load_dataset(p.dataset)
     stack, spacing, offset = resolve_geometry(p, dataset)
     anchors = dataset.anchors(stack, spacing, offset)
@@ -207,7 +209,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
                     objective.set_epoch(it / per_epoch)
                 batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
                 metrics = objective_step(objective, encoder, batch, optimizers, grad_clip=p.grad_clip,
-                                         precision=cfg.precision, name="pretrain/loss",
+                                         precision=precision, name="pretrain/loss",
                                          where=f"iteration {it}", run_dir=run_dir)
                 for schedule in schedules:
                     schedule.step()

@@ -1,6 +1,6 @@
 description: "CPU-scale variant (ResNet-18 at quarter width, 16 stem channels) of vizdoom/medikit-aic-dqn: 40k frames (10k agent steps), batch 16, epsilon decayed over 2.5k steps, 4k-frame collection stages, 3 evaluation episodes"
 base: vizdoom/medikit-aic-dqn
-encoder: {width: 16}
+encoder: {width: 16, feature_dim: 256}  # CPU scale: the 256-d head of the recorded quick runs (the study: 1024)
 agent: {batch_size: 16, eps_steps: 2500, target_update_every: 250, dynamics_hidden_dim: 256}
 replay: {capacity: 20000}
 alternate: {batch_size: 64, collect_frames: 4000, max_epochs: 3, policy_updates: 1000, checkpoint_every_updates: 0}

@@ -1,6 +1,6 @@
 description: "CPU-scale variant (ResNet-18 at quarter width, 16 stem channels) of vizdoom/medikit-deepmdp: 40k frames (10k agent steps), batch 16, epsilon decayed over 2.5k steps, 3 evaluation episodes"
 base: vizdoom/medikit-deepmdp
-encoder: {width: 16}
+encoder: {width: 16, feature_dim: 256}  # CPU scale: the 256-d head of the recorded quick runs (the study: 1024)
 agent: {batch_size: 16, eps_steps: 2500, target_update_every: 250}
 replay: {capacity: 20000}
 frames: 40000
