@@ -62,7 +62,7 @@ def resolve_precision(precision: str, device: torch.device | str) -> str:
         return precision
     from visrep.accel.mlp_update import bf16_speedup
 
-    return "bf16" if bf16_speedup(torch.device(device).type, 512) >= BF16_AUTO_SPEEDUP else "fp32"
+    return "bf16" if bf16_speedup(torch.device(device).type, 256) >= BF16_AUTO_SPEEDUP else "fp32"
 
 
 def autocast(device: torch.device, precision: str):
