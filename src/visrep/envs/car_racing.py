@@ -2,9 +2,11 @@
 (docs/methods/ppo.md).
 
 The study used CarRacing-v0 with a frame skip of 8 and a stack of 4 grey frames (appendix).
-Gymnasium 1.x only ships v3, whose physics and reward are those of v0 but whose numbers are not
-interchangeable: the env id and the Gymnasium version are recorded in
-``env.get_wrapper_attr("env_version")``.
+Gymnasium 1.x only ships v3. Its car physics and its reward formula (-0.1 per frame, +1000/N per
+visited tile) are v0's, but the version history lists changes that make the numbers not
+interchangeable: v1 changed the track-completion logic, v2 terminates the episode once the lap is
+finished, and v3 carries later fixes (Gymnasium's CarRacing page, "Version History"). The env id and
+the Gymnasium version are recorded in ``env.get_wrapper_attr("env_version")``.
 
 Training-time reward shaping (off by default) never touches the returned reward: the shaped value is
 put in ``info["train_reward"]``, which only the training loop reads; evaluation sums the returned
