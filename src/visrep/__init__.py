@@ -1,6 +1,19 @@
 """visrep: state representation learning for visual RL and visual imitation.
 
-Importing this package imports no simulator and no torch-heavy submodule; see ``visrep.registry``.
+Importing this package imports no simulator and no torch-heavy submodule; see ``visrep.registry``. The
+Python API (``visrep.train``, ``visrep.load``, ``visrep.make_env``, ``visrep.evaluate``) is ``visrep/api.py``.
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["train", "load", "make_env", "evaluate"]
+
+
+def __getattr__(name: str):
+    """``visrep.train`` / ``load`` / ``make_env`` / ``evaluate`` (``visrep/api.py``), imported on first use
+    so that ``import visrep`` stays light."""
+    if name in __all__:
+        from visrep import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'visrep' has no attribute {name!r}")

@@ -1,0 +1,141 @@
+"""The Python API beside the CLI: ``visrep.train``, ``visrep.load``, ``visrep.make_env``, ``visrep.evaluate``.
+
+Each is the CLI's own code path (``visrep train`` / ``visrep eval``), callable from a notebook:
+
+    import visrep
+    run = visrep.train("debug", seed=3, frames=600)          # progress bar as on the CLI
+    run.eval_rows()[-1]["return_mean"]
+    policy = visrep.load(run.run_dir)                        # the newest good checkpoint
+    env = visrep.make_env("debug", seed=0)
+    visrep.evaluate(policy, env, episodes=2)
+
+Overrides are the CLI's ``key=value`` items, given as strings (``"agent.batch_size=64"``) or as keywords,
+with ``__`` for the dot (``agent__batch_size=64``).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+def _overrides(items: tuple[str, ...], keywords: dict[str, Any]) -> list[str]:
+    out = list(items)
+    for key, value in keywords.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        out.append(f"{key.replace('__', '.')}={text}")
+    return out
+
+
+def _number(text: str) -> Any:
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+
+@dataclass
+class Run:
+    """A finished (or stopped) run: its directory, config and the loop's result."""
+
+    run_dir: Path
+    config: Any
+    result: dict = field(default_factory=dict)
+
+    def eval_rows(self) -> list[dict[str, Any]]:
+        """eval.csv as a list of rows (numbers parsed)."""
+        from visrep.log import read_csv
+
+        path = self.run_dir / "eval.csv"
+        return [{k: _number(v) for k, v in row.items()} for row in read_csv(path)] if path.is_file() else []
+
+    def load(self) -> Policy:
+        return load(self.run_dir)
+
+
+def train(preset: str = "quick", *overrides: str, resume: str | Path | None = None, **keywords: Any) -> Run:
+    """``visrep train PRESET key=value ...`` (or ``--resume RUN_DIR``): the same run dir, logs, checkpoints
+    and progress bar. Returns a ``Run``."""
+    from visrep import config, registry, rundir
+    from visrep.commands.train import run as run_paradigm
+
+    items = _overrides(overrides, keywords)
+    if resume is not None:
+        run_dir = Path(resume)
+        cfg = rundir.load_run_config(run_dir, items)
+    else:
+        cfg = config.load(preset, items)
+        registry.check_agent(cfg.paradigm, cfg.agent.name)
+        run_dir = rundir.create_run_dir(cfg, ["visrep.train", preset, *items])
+    print(f"run dir: {run_dir}", file=sys.stderr)
+    result = run_paradigm(cfg, run_dir, resume=resume is not None)
+    return Run(Path(run_dir), cfg, result)
+
+
+@dataclass
+class Policy:
+    """A run's agent as its newest good checkpoint left it; ``act(obs)`` is the policy mean (greedy)."""
+
+    agent: Any
+    config: Any
+    checkpoint: Path
+    step: int = 0
+
+    def act(self, obs, eval_mode: bool = True):
+        return self.agent.act(obs, self.step, eval_mode)
+
+
+def load(run_dir: str | Path, checkpoint_file: str | Path | None = None, device: str | None = None) -> Policy:
+    """The agent and config of ``run_dir`` from its newest good checkpoint (or ``checkpoint_file``), as
+    ``visrep eval`` rebuilds it; weights-only load, a damaged newest checkpoint skipped with a warning."""
+    from visrep import checkpoint, rundir
+    from visrep.train.builders import build_agent, build_env
+    from visrep.utils import resolve_device
+
+    run_dir = Path(run_dir)
+    cfg = rundir.load_run_config(run_dir, [f"device={device}"] if device else [])
+    env = build_env(cfg, cfg.seed, evaluation=True)
+    try:
+        where = resolve_device(cfg.device)
+        agent = build_agent(cfg, env.observation_space, env.action_space, where)
+    finally:
+        env.close()
+    if checkpoint_file is not None:
+        path, state = Path(checkpoint_file), checkpoint.load(checkpoint_file, map_location=where)
+    else:
+        found = checkpoint.load_newest_good(run_dir, where, warn=lambda m: print(f"visrep.load: {m}", file=sys.stderr))
+        if found is None:
+            raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to load; train it first (visrep.train)")
+        path, state = found
+    agent.load_state_dict(state["agent"])
+    return Policy(agent, cfg, Path(path), int(state.get("counters", {}).get("step", 0)))
+
+
+def make_env(name: str = "quick", *overrides: str, seed: int = 0, evaluation: bool = False, **options: Any):
+    """The Gymnasium env as a preset builds it (pixels, action repeat, frame stack). ``name`` is a preset
+    (its env section, ``options`` override it: ``make_env("quick", task="walker_walk")``) or an env
+    name (``make_env("dmc", task="cartpole_swingup")``), whose options are that env's keys."""
+    from visrep import config, registry
+    from visrep.train.builders import build_env
+
+    items = [f"env.{item}" for item in _overrides(overrides, options)]
+    if name in registry.TABLES["env"]:
+        cfg = config.load("debug", [f"env.name={name}", *items])
+    else:
+        cfg = config.load(name, items)
+    return build_env(cfg, seed, evaluation=evaluation)
+
+
+def evaluate(policy, env, episodes: int = 10, seed: int = 0) -> dict:
+    """``episodes`` episodes with the policy mean on ``env`` (``visrep eval``'s function): return
+    mean / std / min / max, mean length and the list of returns. ``policy``: a ``Policy`` or an agent."""
+    from visrep.train.evaluate import evaluate as run_evaluation
+
+    agent = policy.agent if isinstance(policy, Policy) else policy
+    step = policy.step if isinstance(policy, Policy) else 0
+    return run_evaluation(agent, env, episodes, seed, step)

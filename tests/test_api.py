@@ -1,0 +1,58 @@
+"""The Python API (visrep/api.py): ``visrep.train`` is ``visrep train``'s code path (same eval rows), ``load``
+rebuilds the agent from its newest checkpoint, ``make_env`` builds a preset's env, ``evaluate`` runs it."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+import visrep
+from visrep import cli
+from visrep.log import read_csv
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+TINY = ["frames=600", "seed_frames=200", "eval_every_frames=300", "eval_episodes=1", "checkpoint_every_frames=300",
+        "progress=false"]
+
+
+def test_train_is_the_cli_run_and_load_evaluate_act_on_its_checkpoint(tmp_path):
+    run = visrep.train("debug", *TINY, seed=5, runs_dir=str(tmp_path / "api"))
+    assert cli.main(["train", "debug", *TINY, "seed=5", f"runs_dir={tmp_path / 'cli'}"]) == 0
+    (cli_eval,) = (tmp_path / "cli").rglob("eval.csv")
+    rows = run.eval_rows()
+    assert [r["frame"] for r in rows] == [0, 300, 600]
+    assert [float(r["return_mean"]) for r in read_csv(cli_eval)] == [r["return_mean"] for r in rows]
+    policy = visrep.load(run.run_dir)
+    env = visrep.make_env("debug", seed=0, evaluation=True)
+    obs, _ = env.reset(seed=0)
+    action = policy.act(obs)
+    assert action.shape == env.action_space.shape and np.array_equal(action, policy.act(obs))
+    result = visrep.evaluate(policy, env, episodes=2, seed=3)
+    assert len(result["returns"]) == 2 and np.isfinite(result["return_mean"])
+    resumed = visrep.train(resume=run.run_dir, frames=900)
+    assert [r["frame"] for r in resumed.eval_rows()][-1] == 900
+
+
+def test_make_env_by_env_name_and_bad_input(tmp_path):
+    env = visrep.make_env("fake", from_pixels=False, episode_steps=5)
+    obs, _ = env.reset(seed=0)
+    assert obs.ndim == 1
+    from visrep.config import ConfigError
+
+    with pytest.raises(ConfigError, match="no_such_key"):
+        visrep.make_env("debug", no_such_key=1)
+    with pytest.raises(Exception, match="not a visrep run dir"):
+        visrep.load(tmp_path)
+
+
+def test_import_visrep_stays_light():
+    import subprocess
+
+    code = ("import sys, visrep; heavy = [m for m in ('torch', 'visrep.api', 'dm_control') if m in sys.modules]; "
+            "print(heavy, visrep.__all__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[] ['train', 'load', 'make_env', 'evaluate']"
+    with pytest.raises(AttributeError):
+        visrep.no_such_function  # noqa: B018
