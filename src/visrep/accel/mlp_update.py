@@ -152,6 +152,8 @@ def bf16_speedup(device_type: str = "cpu", n: int = 256) -> float:
             if device.type == "cuda":
                 torch.cuda.synchronize()
             best = min(best, time.perf_counter() - start)
+            if dtype == torch.bfloat16 and best > 4 * times[torch.float32]:
+                break  # emulated bf16 (an AVX2-only CPU): one round says enough, more would take minutes
         times[dtype] = best
     return round(times[torch.float32] / times[torch.bfloat16], 2)
 

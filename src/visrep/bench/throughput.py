@@ -98,11 +98,26 @@ class MatmulPeak:
     """GFLOP/s of an n x n matmul, one timed round (``repeats`` products) per call; ``best`` is the
     peak so far (so the fraction of it an update reaches is not flattered by one slow timing)."""
 
-    def __init__(self, dtype=torch.bfloat16, n: int = 4096, repeats: int = 5):
+    def __init__(self, dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, round_seconds: float = 10.0):
+        n = self._size(dtype, n, repeats, round_seconds)
         self.a, self.b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
         self.n, self.repeats = n, repeats
         self.a @ self.b
         self.rounds: list[float] = []
+
+    @staticmethod
+    def _size(dtype, n: int, repeats: int, round_seconds: float) -> int:
+        """``n``, halved (down to 256) while a round would take over ``round_seconds`` at the rate a 256²
+        product runs: on a CPU that emulates bf16 (AVX2 only, ~1 GFLOP/s) a 4096² round takes minutes."""
+        small = torch.randn(256, 256, dtype=dtype)
+        small @ small
+        start = time.perf_counter()
+        for _ in range(3):
+            small @ small
+        rate = 3 * 2 * 256**3 / max(time.perf_counter() - start, 1e-9)  # FLOP/s, a lower bound at large n
+        while n > 256 and repeats * 2 * n**3 / rate > round_seconds:
+            n //= 2
+        return n
 
     def __call__(self) -> float:
         start = time.perf_counter()
