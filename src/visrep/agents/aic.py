@@ -18,7 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from visrep.agents import aic_representation
-from visrep.agents.aic_representation import AICRepresentation
+from visrep.agents.aic_representation import AICRepresentation, HoldsRepresentation
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, actor_alpha_losses, adam, evaluating
 from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_td_target, soft_update_
@@ -73,7 +73,7 @@ class AICConfig:
         aic_representation.check_keys(self)
 
 
-class AIC:
+class AIC(HoldsRepresentation):
     """The representation part ``rep`` (f^o ``encoder``, f^m ``momentum``, ``distillation``, ``dynamics``)
     and SAC's heads h_c (``critic``) / h_a (``actor``), which read f^m in the representation step's TD
     step (Alg. 1 line 9) and ``rep.policy_encoder`` in the policy stage and when acting."""
@@ -101,29 +101,9 @@ class AIC:
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.alpha_opt = adam([self.log_alpha], lr=cfg.alpha_lr, betas=(cfg.alpha_beta1, 0.999))
 
-    # the representation part's members, under the names loops, snapshots and checkpoints read
-    encoder = property(lambda self: self.rep.encoder)
-    momentum = property(lambda self: self.rep.momentum)
-    distillation = property(lambda self: self.rep.distillation)
-    dynamics = property(lambda self: self.rep.dynamics)
-    representation_opt = property(lambda self: self.rep.opt)
-    frozen = property(lambda self: self.rep.frozen)
-    inputs = property(lambda self: self.rep.inputs)
-
     @property
     def alpha(self) -> Tensor:
         return self.log_alpha.exp()
-
-    def set_encoder_trainable(self, trainable: bool) -> None:
-        """Freeze (policy stage) or unfreeze (representation stage) the online encoder f^o."""
-        self.rep.set_encoder_trainable(trainable)
-
-    def sync_momentum(self) -> bool:
-        """Eq. 2 at a stage boundary (``momentum_update="stage"``); see ``AICRepresentation.sync_momentum``."""
-        return self.rep.sync_momentum()
-
-    def _encode(self, encoder: nn.Module, obs: Tensor) -> Tensor:
-        return self.rep.encode(encoder, obs)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:

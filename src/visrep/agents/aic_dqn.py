@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from visrep.agents import aic_representation
-from visrep.agents.aic_representation import AICRepresentation
+from visrep.agents.aic_representation import AICRepresentation, HoldsRepresentation
 from visrep.agents.dqn import DQNConfig, QHead, dqn_target, epsilon_at, explore
 from visrep.agents.networks import adam, evaluating
 from visrep.agents.step import guarded_step
@@ -104,7 +104,7 @@ class OneHotActions(nn.Module):
         return self.heads.terms(z, one_hot_actions(action, self.num_actions), *args, **kwargs)
 
 
-class AICDQN:
+class AICDQN(HoldsRepresentation):
     """The representation part ``rep`` (as AIC's) and the Q head (``q``, target ``q_target``), which reads
     f^m in the representation step's TD step and ``rep.policy_encoder`` in the policy stage and when acting."""
 
@@ -121,23 +121,6 @@ class AICDQN:
         self.q_opt = adam([{"params": list(self.q.parameters())},
                            {"params": list(self.momentum.adaptors.parameters()), "lr": cfg.adaptor_lr}], lr=cfg.lr)
         self.updates = 0
-
-    encoder = property(lambda self: self.rep.encoder)
-    momentum = property(lambda self: self.rep.momentum)
-    distillation = property(lambda self: self.rep.distillation)
-    dynamics = property(lambda self: self.rep.dynamics)
-    representation_opt = property(lambda self: self.rep.opt)
-    frozen = property(lambda self: self.rep.frozen)
-    inputs = property(lambda self: self.rep.inputs)
-
-    def set_encoder_trainable(self, trainable: bool) -> None:
-        self.rep.set_encoder_trainable(trainable)
-
-    def sync_momentum(self) -> bool:
-        return self.rep.sync_momentum()
-
-    def _encode(self, encoder: nn.Module, obs: Tensor) -> Tensor:
-        return self.rep.encode(encoder, obs)
 
     def _q_values(self, q: nn.Module, z: Tensor) -> Tensor:
         with autocast(self.device, self.precision):

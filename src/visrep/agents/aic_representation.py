@@ -198,6 +198,31 @@ class AICRepresentation:
         self.steps = int(state.get("representation_steps", 0))
 
 
+class HoldsRepresentation:
+    """What an agent holding an ``AICRepresentation`` as ``self.rep`` exposes of it, under the names the
+    loops, snapshots and checkpoints read (AIC and AIC-DQN share this, not each other's methods)."""
+
+    rep: AICRepresentation
+    encoder = property(lambda self: self.rep.encoder)
+    momentum = property(lambda self: self.rep.momentum)
+    distillation = property(lambda self: self.rep.distillation)
+    dynamics = property(lambda self: self.rep.dynamics)
+    representation_opt = property(lambda self: self.rep.opt)
+    frozen = property(lambda self: self.rep.frozen)
+    inputs = property(lambda self: self.rep.inputs)
+
+    def set_encoder_trainable(self, trainable: bool) -> None:
+        """Freeze (policy stage) or unfreeze (representation stage) the online encoder f^o."""
+        self.rep.set_encoder_trainable(trainable)
+
+    def sync_momentum(self) -> bool:
+        """Eq. 2 at a stage boundary (``momentum_update="stage"``); see ``AICRepresentation.sync_momentum``."""
+        return self.rep.sync_momentum()
+
+    def _encode(self, encoder: nn.Module, obs: Tensor) -> Tensor:
+        return self.rep.encode(encoder, obs)
+
+
 @contextlib.contextmanager
 def _eval_mode(module: nn.Module) -> Iterator[None]:
     training = module.training

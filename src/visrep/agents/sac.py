@@ -18,6 +18,7 @@ from torch import Tensor, nn
 from visrep import accel
 from visrep import augment as augmentations
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
+from visrep.agents.step import trainable_params
 from visrep.agents.targets import soft_update_, td_target
 from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
@@ -134,11 +135,7 @@ def agent_augment(name: str, pad: int, inputs: accel.InputPath | None = None):
     return augmentations.build(name, pad=pad)  # the one builder (objectives use it too)
 
 
-def optimizer_params(optimizers: list) -> list[Tensor]:
-    """The parameters of these optimizers (None entries skipped) that take a gradient now (a frozen
-    encoder's do not), in order."""
-    return [p for opt in optimizers if opt is not None for group in opt.param_groups for p in group["params"]
-            if p.requires_grad]
+optimizer_params = trainable_params  # the one definition lives in agents/step.py
 
 
 def critic_views(obs: Tensor, aug, m_q: int, svea_aug=None, svea_weights: tuple[float, float] = (0.5, 0.5)
