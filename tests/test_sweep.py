@@ -72,6 +72,16 @@ def test_plan_skips_finished_resumes_checkpointed_restarts_the_rest_and_leaves_f
     assert [a for _, a in sweep.plan(trials, tmp_path, retry_failed=True)][-1] == "resume"
 
 
+def test_only_runs_the_trials_its_globs_match_in_the_globs_order(tmp_path):
+    trials = sweep.expand_grid(["debug", "dmc/cheetah_run"], [1, 2, 3], [])
+    actions = sweep.plan(trials, tmp_path)
+    picked = sweep.select(actions, "dmc-cheetah_run/seed3, debug/seed[12], debug/*")
+    assert [t["id"] for t, _ in picked] == ["dmc-cheetah_run/seed3", "debug/seed1", "debug/seed2", "debug/seed3"]
+    assert sweep.select(actions, "") == actions
+    with pytest.raises(ConfigError, match="matches no trial"):
+        sweep.select(actions, "debg/*")
+
+
 class FakeWorker:
     def __init__(self, code, polls=2):
         self.code, self.polls, self.pid = code, polls, 1000 + abs(code)

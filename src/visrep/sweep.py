@@ -163,6 +163,24 @@ def plan(trials: list[dict[str, Any]], sweep_dir: Path, retry_failed: bool = Fal
     return actions
 
 
+def select(actions: list[tuple[dict, str]], only: str) -> list[tuple[dict, str]]:
+    """The actions of the trials whose id matches one of ``only``'s comma-separated globs (``fnmatch``), in
+    the order of the globs: ``--only 'aic-*/seed4,aic-*/seed5,sac-*'`` runs those first and nothing else.
+    An empty ``only`` keeps every action; a glob that matches no trial of the grid is refused."""
+    if not only:
+        return actions
+    from fnmatch import fnmatchcase
+
+    chosen: list[tuple[dict, str]] = []
+    for glob in (g.strip() for g in only.split(",") if g.strip()):
+        hits = [a for a in actions if fnmatchcase(a[0]["id"], glob) and a not in chosen]
+        if not hits and not any(fnmatchcase(a[0]["id"], glob) for a in actions):
+            raise ConfigError(f"--only {glob!r} matches no trial of this sweep; trial ids look like "
+                              f"{actions[0][0]['id'] if actions else 'name/seed1'}")
+        chosen.extend(hits)
+    return chosen
+
+
 def live_worker(trial: dict[str, Any]) -> bool:
     """Whether a ``running`` trial's worker is still alive (a scheduler killed outright leaves its workers
     running): its pid exists and runs ``visrep.sweep`` (not a reused pid)."""

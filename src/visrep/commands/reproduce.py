@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="earlier runs to take speeds from")
     parser.add_argument("--dry-run", action="store_true", help="list the plan and its cost, run nothing")
     parser.add_argument("--retry-failed", action="store_true", help="run a failed stage (and failed trials) again")
+    parser.add_argument("--only", default="", help="sweep stages: run only trials matching these globs, in order "
+                        "(visrep sweep --only); the report waits for the rest")
 
 
 # ---------------------------------------------------------------------------- the plan
@@ -132,12 +134,13 @@ def plan(item: str, scale: str) -> tuple[dict, list[dict]]:
     return STUDIES[item][scale], trials
 
 
-def commands(planned: dict, overrides: list[str], workers: int, retry_failed: bool = False) -> list[list[str]]:
+def commands(planned: dict, overrides: list[str], workers: int, retry_failed: bool = False,
+             only: str = "") -> list[list[str]]:
     """The ``visrep`` argv of a stage: one sweep, or one run per preset."""
     st, where = planned["stage"], str(planned["dir"])
     if st["kind"] == "sweep":
         return [["sweep", *st["presets"], "--seeds", st["seeds"], *overrides, "--out", where, "--workers",
-                 str(workers), *(["--retry-failed"] if retry_failed else [])]]
+                 str(workers), *(["--retry-failed"] if retry_failed else []), *(["--only", only] if only else [])]]
     return [[st["kind"], preset, *overrides, f"runs_dir={where}"] for preset in st["presets"]]
 
 
@@ -249,8 +252,10 @@ def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, sta
                for t in trials):
             print(f"stage {st['name']}: all {len(trials)} trials finished, skipped", file=sys.stderr)
             return found
-        code, last = call(commands(planned, overrides, args.workers, args.retry_failed)[0], out, state, st["name"])
-        if code == 0:
+        code, last = call(commands(planned, overrides, args.workers, args.retry_failed, getattr(args, "only", ""))[0],
+                          out, state, st["name"])
+        status = {t["id"]: t.get("status") for t in (sweep.read_manifest(where) or {}).get("trials", [])}
+        if code == 0 and all(status.get(t["id"]) == "finished" for t in trials):
             mark(out, state, st["name"], "finished")
             return found
         if code == 2:  # bad input, nothing ran

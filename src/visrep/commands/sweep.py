@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--address", default="", help="Ray cluster address (default: start a local Ray)")
     parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="Ray: GPU fraction per trial")
     parser.add_argument("--retry-failed", action="store_true", help="run failed trials again")
+    parser.add_argument("--only", default="", help="run only trials whose id matches these comma-separated globs, "
+                        "in their order (e.g. 'aic-*/seed4,sac-*')")
     parser.add_argument("--poll", type=float, default=1.0, help=argparse.SUPPRESS)
     # `visrep sweep debug --seeds 1-5 agent.augment=shift,crop`: overrides may follow the options
     parser.parse_args = lambda args=None, namespace=None: argparse.ArgumentParser.parse_intermixed_args(
@@ -60,7 +62,8 @@ def main(args: argparse.Namespace) -> int:
         if action == "skip" and trial["status"] == "failed":
             print(f"failed (not retried; --retry-failed runs it): {trial['id']}: {trial['error']}", file=sys.stderr)
     sweep.write_manifest(sweep_dir, manifest)
-    todo = [(t, a) for t, a in actions if a != "skip"]
+    selected = sweep.select(actions, getattr(args, "only", ""))
+    todo = [(t, a) for t, a in selected if a != "skip"]
     print(f"sweep {sweep_dir}: {len(manifest['trials'])} trials, {len(todo)} to run "
           f"({sum(a == 'resume' for _, a in todo)} resumed), backend {args.backend}", file=sys.stderr)
     if args.backend == "ray":
@@ -71,7 +74,7 @@ def main(args: argparse.Namespace) -> int:
     counts = {s: sum(t["status"] == s for t in manifest["trials"]) for s in sweep.STATUSES}
     summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
     print(f"sweep: {summary}; manifest {sweep_dir / sweep.MANIFEST}", file=sys.stderr)
-    return 0 if counts["finished"] == len(manifest["trials"]) else 1
+    return 0 if all(t["status"] == "finished" for t, _ in selected) else 1
 
 
 # ---------------------------------------------------------------------------- outcomes
