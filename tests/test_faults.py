@@ -169,9 +169,11 @@ def test_crash_between_replay_file_and_model_file_resumes_from_previous(tmp_path
     assert cli.main(["train", "debug", f"runs_dir={runs}", *DEBUG]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("visrep train: ")]
     assert len(err) == 1 and "No space left" in err[0] and "step_0000000750.pt.tmp" in err[0], err
+    assert "DiskSpaceError: no space for" in err[0] and "step_0000000500.pt" in err[0], err  # names the one kept
     run_dir = _run_dir(runs)
     folder = checkpoint.checkpoint_dir(run_dir)
-    assert (folder / "step_0000000750.replay.npz").is_file() and (folder / "step_0000000750.pt.tmp").is_file()
+    # the half-written model file and the replay written just before it are gone: a full disk gets its space back
+    assert not (folder / "step_0000000750.replay.npz").exists() and not (folder / "step_0000000750.pt.tmp").exists()
     assert checkpoint.latest(run_dir).name == "step_0000000500.pt"
     monkeypatch.setattr(torch, "save", real_save)
     assert cli.main(["train", "--resume", str(run_dir)]) == 0

@@ -275,10 +275,34 @@ def test_load_rejects_malformed_files(tmp_path):
         state = {key: data[key] for key in data.files}
     state["ready"] = state["ready"].astype(np.int64)
     np.savez(tampered, **state)
-    with pytest.raises(ValueError, match=r"ready is int64\[20\], expected bool\[20\]"):
+    with pytest.raises(ValueError, match=r"ready is int64\[0\], expected bool\[0\]"):  # empty: no slot stored
         buffer.load(tampered)
     with pytest.raises(ValueError, match="capacity"):
         ReplayBuffer(3, FRAME_SHAPE, frame_stack=3, action_shape=(2,), n_step=1)
+
+
+def test_a_saved_buffer_holds_only_its_written_slots_and_loads_back_exactly(tmp_path):
+    def filled(steps):
+        buffer = ReplayBuffer(50, FRAME_SHAPE, frame_stack=3, action_shape=(2,), seed=3)
+        buffer.add_first(np.zeros(FRAME_SHAPE, np.uint8))
+        for t in range(steps):
+            buffer.add(np.full(2, t, np.float32), float(t), np.full(FRAME_SHAPE, t % 250, np.uint8), False, t % 7 == 6)
+            if t % 7 == 6:
+                buffer.add_first(np.zeros(FRAME_SHAPE, np.uint8))
+        return buffer
+
+    for steps in (10, 120):  # before the ring wraps (a prefix is stored) and after (all of it)
+        buffer = filled(steps)
+        buffer.save(tmp_path / f"b{steps}.npz")
+        with np.load(tmp_path / f"b{steps}.npz") as data:
+            assert len(data["frames"]) == min(steps + 1 + steps // 7, 50)
+        assert (tmp_path / f"b{steps}.npz").stat().st_size <= buffer.saved_nbytes
+        back = ReplayBuffer(50, FRAME_SHAPE, frame_stack=3, action_shape=(2,), seed=99)
+        back.load(tmp_path / f"b{steps}.npz")
+        for name in ("frames", "ep_start", "action", "reward", "terminated", "ended", "ready"):
+            assert np.array_equal(getattr(back, "_" + name), getattr(buffer, "_" + name)), name
+        a, b = buffer.sample(16), back.sample(16)  # the sampling stream goes on identically
+        assert torch.equal(a.obs, b.obs) and torch.equal(a.reward, b.reward)
 
 
 def test_tight_ring_samples_only_complete_stacks():

@@ -150,7 +150,7 @@ def _sweep(out, *extra, timeout=240):
 
 def test_killed_worker_resumes_from_its_checkpoint_failed_trial_waits_for_retry(tmp_path):
     out = tmp_path / "sw"
-    parent = _sweep(out, "init_from=,/no/such/run", "--workers", "2")
+    parent = _sweep(out, "init_from=,/no/such/run", "--workers", "2", "--retries", "0")  # retries: test_sweep_faults
     good = out / "debug-init_from=" / "seed1"
     deadline = time.time() + 180
     while not (good / "checkpoints").is_dir() or not list((good / "checkpoints").glob("step_*.pt")):
@@ -169,7 +169,7 @@ def test_killed_worker_resumes_from_its_checkpoint_failed_trial_waits_for_retry(
     killed_at = max(int(p.stem.split("_")[1]) for p in (good / "checkpoints").glob("step_*.pt"))
     assert killed_at < 400
 
-    again = _sweep(out, "init_from=,/no/such/run")  # the same command: resume, report the failure, no retry
+    again = _sweep(out, "init_from=,/no/such/run", "--retries", "0")  # the same command: resume, report the failure, no retry
     log = again.communicate(timeout=180)[0]
     assert "1 to run (1 resumed)" in log and "not retried" in log, log
     frames = [int(r["frame"]) for r in read_csv(good / "eval.csv")]

@@ -42,6 +42,7 @@ class TrainConfig:
     eval_sampled_episodes: int = 0  # > 0: each evaluation also runs this many sampled-policy episodes; 0: off
     checkpoint_every_frames: int = 50_000  # 0: only at the end (and on SIGINT/SIGTERM)
     keep_checkpoints: int = 2
+    keep_replays: int = 0  # > 0: only the newest N checkpoints keep their replay file (0: every kept one)
     log_every_frames: int = 1_000
     save_video: bool = False
     tensorboard: bool = True

@@ -19,6 +19,29 @@ class CheckpointError(RuntimeError):
     """A missing, damaged or foreign checkpoint."""
 
 
+class DiskSpaceError(OSError):
+    """A write that the free space of its file system cannot hold (checked before, or ENOSPC during it).
+
+    An ``OSError`` with ``errno.ENOSPC``, so code that handles a full disk handles this too; its message
+    names the file, the space it needs, what is free and how to go on.
+    """
+
+    def __init__(self, path: Path | str, need: int, free: int, after: str = ""):
+        import errno
+
+        self.path, self.need, self.free = Path(path), int(need), int(free)
+        super().__init__(errno.ENOSPC, f"no space for {path}: it needs ~{mib(need)}, {mib(free)} free{after}; free "
+                         "some space (or point runs_dir elsewhere), then resume")
+
+    def __str__(self) -> str:
+        return str(self.args[1])
+
+
+def mib(n: float) -> str:
+    """Bytes as a short human size: ``'3.2 GB'``, ``'740 MB'``."""
+    return f"{n / 1e9:.1f} GB" if abs(n) >= 1e9 else f"{n / 1e6:.0f} MB"
+
+
 class NonFiniteLoss(FloatingPointError):
     """A loss became NaN / inf (a user error: the CLI prints it as one line)."""
 

@@ -44,11 +44,8 @@ class Logger:
         if columns is None or not set(row) <= set(columns):
             columns = (columns or ["frame"]) + [k for k in row if k not in (columns or ["frame"])]
             old = self.read(kind) if path.exists() else []
-            with path.open("w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=columns)
-                writer.writeheader()
-                writer.writerows(old)
             self._columns[kind] = columns
+            self._rewrite(path, old, old)  # atomic: a full disk never leaves the file without its rows
         with path.open("a", newline="") as f:
             csv.DictWriter(f, fieldnames=columns).writerow(row)
         if self._writer is not None:
@@ -79,10 +76,14 @@ class Logger:
     def _rewrite(self, path: Path, rows: list[dict[str, str]], keep: list[dict[str, str]]) -> None:
         columns = self._columns.get(path.stem) or list(rows[0])
         tmp = path.with_suffix(".csv.tmp")
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=columns)
-            writer.writeheader()
-            writer.writerows(keep)
+        try:
+            with tmp.open("w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=columns)
+                writer.writeheader()
+                writer.writerows(keep)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            raise
         tmp.replace(path)
 
     def truncate_after(self, frame: int) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import time
 import shutil
 import sys
 from pathlib import Path
@@ -26,6 +27,8 @@ from visrep.errors import ConfigError
 MANIFEST = "sweep.json"
 STATUSES = ("pending", "running", "finished", "failed", "interrupted")
 EXIT_INTERRUPTED = 3  # a worker that stopped on SIGINT / SIGTERM before its budget
+EXIT_DISK_FULL = 4  # a worker that stopped on a full disk (its last good checkpoint stays)
+EXIT_ERROR = 1
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -232,6 +235,63 @@ def current_frame(run_dir: Path) -> int:
         return 0
 
 
+# ---------------------------------------------------------------------------- retries
+def checkpoint_frame(run_dir: Path) -> int:
+    """The frame of a run's newest checkpoint (0: none yet): how far a retry resumes from."""
+    from visrep.checkpoint import list_checkpoints
+
+    found = list_checkpoints(run_dir)
+    return int(found[-1].stem.split("_")[1]) if found else 0
+
+
+def note_attempt(trial: dict[str, Any], cause: str, start_frame: int, end_frame: int) -> None:
+    """Add an ended attempt to the trial's ``history``: its number, cause (``""``: finished), frames."""
+    trial.setdefault("history", []).append({"attempt": trial.get("attempts", 0), "cause": cause,
+                                            "from_frame": int(start_frame), "to_frame": int(end_frame),
+                                            "ended": round(time.time(), 1)})
+
+
+def retry_verdict(trial: dict[str, Any], retries_left: int) -> str:
+    """After a failed attempt (``note_attempt`` called): ``"retry"`` or why not. A trial is retried while
+    it has retries left; one that failed the same way twice in a row without progress (the same cause and
+    no newer checkpoint than the attempt began from: a deterministic failure) is not."""
+    history = trial.get("history", [])
+    if len(history) >= 2:
+        last, before = history[-1], history[-2]
+        if last["cause"] == before["cause"] and last["to_frame"] <= last["from_frame"]:
+            return "failed the same way twice"
+    return "retry" if retries_left > 0 else "no retries left"
+
+
+def retry_delay(trial: dict[str, Any], base: float) -> float:
+    """Seconds before a retry: ``base`` doubling with each failure in a row (a full disk gets time)."""
+    streak = 0
+    for h in reversed(trial.get("history", [])):
+        if not h["cause"]:
+            break
+        streak += 1
+    return float(base) * 2 ** max(streak - 1, 0)
+
+
+# ---------------------------------------------------------------------------- disk
+def expected_disk(cfg: Any) -> int:
+    """At most the bytes a running trial of ``cfg`` keeps on disk: its replay file (the filled part of
+    the buffer, written beside the previous one for a moment at each checkpoint) with a small margin for
+    weights and logs. An upper bound: the action repeat is taken as 1 where the config leaves it to the env."""
+    if not cfg.has_section("replay") or not cfg.checkpoint_replay:
+        return 64 * 2**20
+    env = cfg.env
+    repeat = max(1, int(getattr(env, "action_repeat", 0) or 1))
+    slots = min(int(cfg.replay.capacity), cfg.frames // repeat + cfg.frames // max(1, repeat * 20) + 1)
+    if getattr(env, "from_pixels", False):
+        size = int(getattr(env, "size", 84))
+        frame = (1 if getattr(env, "grayscale", False) else 3) * size * size
+    else:
+        frame = 4 * 128  # a state vector (upper bound)
+    copies = 2 if cfg.keep_replays == 1 else max(1, cfg.keep_checkpoints) + 1
+    return copies * slots * (frame + 64) + 64 * 2**20
+
+
 # ---------------------------------------------------------------------------- one trial
 def execute(sweep_dir: Path, trial: dict[str, Any], action: str, threads: int) -> str:
     """Run one trial in this process; returns ``finished`` or ``interrupted`` (errors propagate)."""
@@ -240,6 +300,10 @@ def execute(sweep_dir: Path, trial: dict[str, Any], action: str, threads: int) -
 
     run_dir = Path(sweep_dir) / trial["id"]
     extra = [f"torch_threads={threads}", "progress=false"]
+    if not any(item.startswith("keep_replays=") for item in trial["overrides"]):
+        extra.append("keep_replays=1")  # a sweep's retention: the replay only in the newest checkpoint
+    if action == "auto":  # a retried Ray task: whatever its run dir holds now
+        action = "resume" if has_checkpoint(run_dir) else "restart"
     if action == "resume":
         cfg = rundir.load_run_config(run_dir, extra)
     else:
@@ -263,7 +327,15 @@ def main(argv: list[str]) -> int:
     if trial is None:
         print(f"ConfigError: no trial {trial_id} in {sweep_dir / MANIFEST}", file=sys.stderr)
         return 2
-    status = execute(sweep_dir, trial, action, threads)
+    try:
+        status = execute(sweep_dir, trial, action, threads)
+    except OSError as err:
+        import errno
+
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        print(f"{type(err).__name__}: {err}", file=sys.stderr)  # one line: the scheduler retries it later
+        return EXIT_DISK_FULL
     return 0 if status == "finished" else EXIT_INTERRUPTED
 
 

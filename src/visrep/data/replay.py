@@ -342,21 +342,40 @@ class ReplayBuffer:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write arrays, counters, config and RNG state, uncompressed .npz, at exactly `path`."""
-        state = {**self._config(), **{name: getattr(self, "_" + name) for name in _ARRAYS}}
+        used = self.slots_used  # slots never written are zeros in a fresh buffer: not stored
+        state = {**self._config(), **{name: getattr(self, "_" + name)[:used] for name in _ARRAYS}}
         state.update({name: np.array(getattr(self, "_" + name)) for name in _COUNTERS})
         state["rng_state"] = np.array(json.dumps(self._rng.bit_generator.state))
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as f:  # a file object keeps numpy from appending ".npz"
-            np.savez(f, **state)
+        try:
+            with open(tmp, "wb") as f:  # a file object keeps numpy from appending ".npz"
+                np.savez(f, **state)
+                f.flush()
+                os.fsync(f.fileno())
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # a full disk leaves no half file behind
+            raise
         os.replace(tmp, path)  # atomic: a crash mid-save never leaves a half-written buffer
+
+    @property
+    def slots_used(self) -> int:
+        """Slots written so far (all of them once the ring has wrapped)."""
+        return min(self._num_frames, self.capacity)
+
+    @property
+    def saved_nbytes(self) -> int:
+        """About the size of the file ``save`` writes now: the written slots' bytes (a disk check's need)."""
+        return int(self.bytes_per_transition * self.slots_used) + 65536  # + the archive's headers, RNG state
 
     def load(self, path: str | os.PathLike) -> None:
         """Restore a buffer that `save` wrote with the same configuration; ValueError if not."""
         state = _read_npz(path)
         self._validate(state, path)
-        for name in _ARRAYS:
-            setattr(self, "_" + name, state[name])
+        for name in _ARRAYS:  # a file holds the written slots only; the rest of the ring is zeros
+            full = np.zeros_like(getattr(self, "_" + name))
+            full[: len(state[name])] = state[name]
+            setattr(self, "_" + name, full)
         self._num_frames = int(state["num_frames"])
         self._count = int(state["count"])
         self._episode_start = int(state["episode_start"])
@@ -376,12 +395,13 @@ class ReplayBuffer:
                     f"replay file {path} has {key}={state[key].tolist()}, "
                     f"this buffer {expected.tolist()}"
                 )
+        used = min(int(state["num_frames"]), self.capacity) if state["num_frames"].shape == () else -1
         for name in _ARRAYS:
             got, want = state[name], getattr(self, "_" + name)
-            if got.shape != want.shape or got.dtype != want.dtype:
+            if got.shape[1:] != want.shape[1:] or got.dtype != want.dtype or len(got) not in (used, self.capacity):
                 raise ValueError(
                     f"replay file {path}: {name} is {got.dtype}{list(got.shape)}, "
-                    f"expected {want.dtype}{list(want.shape)}"
+                    f"expected {want.dtype}{[used, *want.shape[1:]]}"
                 )
         if int(state["count"]) != int(state["ready"].sum()):
             raise ValueError(f"replay file {path}: count={int(state['count'])} contradicts ready")

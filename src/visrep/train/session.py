@@ -29,7 +29,7 @@ import torch
 
 from visrep import checkpoint
 from visrep.analysis import trajectory
-from visrep.errors import CheckpointError, check_losses
+from visrep.errors import CheckpointError, DiskSpaceError, check_losses
 from visrep.log import Logger
 from visrep.optim import configured_hyperparameters, optimizers_of
 from visrep.train.evaluate import evaluate
@@ -107,7 +107,8 @@ class Session:
         from an earlier safe point at which the agent was as it is now: PPO's last rollout boundary)."""
         state = {"agent": agent.state_dict(), **(at or self.snapshot()), "format": 2, **(extra or {})}
         frame = int(state["counters"]["frame"])
-        return checkpoint.save(self.run_dir, frame, state, replay=replay, keep=self.cfg.keep_checkpoints)
+        return checkpoint.save(self.run_dir, frame, state, replay=replay, keep=self.cfg.keep_checkpoints,
+                               keep_replays=self.cfg.keep_replays)
 
     def checkpoint_due(self) -> bool:
         """True (and the next checkpoint scheduled) once the budget position passes the next one."""
@@ -230,5 +231,12 @@ def save_best(run_dir: Path, agent: Any, frame: int, return_mean: float) -> None
     state = {"agent": {k: m.state_dict() for k, m in agent.parts().items()}, "frame": int(frame),
              "return_mean": float(return_mean)}
     tmp = Path(run_dir) / "best.pt.tmp"
-    torch.save(state, tmp)
+    try:
+        torch.save(state, tmp)
+    except (OSError, RuntimeError) as err:  # torch words a full disk as a RuntimeError
+        tmp.unlink(missing_ok=True)
+        if not checkpoint.disk_full(err, Path(run_dir), checkpoint.state_nbytes(state)):
+            raise
+        raise DiskSpaceError(Path(run_dir) / "best.pt", checkpoint.state_nbytes(state),
+                             checkpoint.free_bytes(Path(run_dir)), " (the previous best.pt stays)") from None
     tmp.replace(Path(run_dir) / "best.pt")
