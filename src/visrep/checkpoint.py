@@ -124,9 +124,12 @@ def disk_full(err: BaseException, folder: Path, need: int) -> bool:
     """Whether a failed write (its partial file already removed) met a full disk: ENOSPC / EDQUOT, or a
     ``torch.save`` RuntimeError (torch words a short write as "unexpected pos") where less than the write
     needed is free."""
-    if isinstance(err, OSError):
-        return err.errno in _FULL
-    return isinstance(err, RuntimeError) and free_bytes(folder) < need + headroom(folder)
+    seen: BaseException | None = err
+    while seen is not None:  # torch raises its RuntimeError while handling the OSError of the short write
+        if isinstance(seen, OSError) and seen.errno in _FULL:
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return isinstance(err, RuntimeError) and shutil.disk_usage(folder).free < need + headroom(folder)
 
 
 def make_room(run_dir: Path, path: Path, need: int) -> None:

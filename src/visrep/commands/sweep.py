@@ -261,9 +261,10 @@ def ray_trial(sweep_dir: str, trial: dict[str, Any], action: str) -> tuple[str, 
             return ("disk_full" if full else "failed"), line
 
 
-def shared_check(sweep_dir: Path) -> None:
+def shared_check(sweep_dir: Path, probe_path=None) -> None:
     """Refuse a sweep dir that a Ray node cannot see: a token written here must be readable from a task
-    pinned to each alive node (trials resume from checkpoints there, on whichever node runs them)."""
+    pinned to each alive node (trials resume from checkpoints there, on whichever node runs them).
+    ``probe_path`` (tests) maps the token to the path the nodes look for."""
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -279,7 +280,7 @@ def shared_check(sweep_dir: Path) -> None:
         nodes = [n for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0]
         probe = ray.remote(sees)
         refs = {probe.options(num_cpus=0, scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False))
-                .remote(str(token)): n for n in nodes}
+                .remote(str(probe_path(token) if probe_path else token)): n for n in nodes}
         for ref, node in refs.items():
             seen, host = ray.get(ref, timeout=120)
             if not seen:
