@@ -35,6 +35,20 @@ def test_train_is_the_cli_run_and_load_evaluate_act_on_its_checkpoint(tmp_path):
     assert [r["frame"] for r in resumed.eval_rows()][-1] == 900
 
 
+def test_visrep_eval_of_the_final_checkpoint_is_the_loops_last_eval_row(tmp_path, capsys):
+    """One evaluation seed rule (train/builders.build_eval_env): ``visrep eval RUN`` with the run's seed and
+    episode count replays the loop's last evaluation exactly, and another seed= gives other episodes."""
+    import json
+
+    run = visrep.train("debug", *TINY, "eval_episodes=2", seed=2, runs_dir=str(tmp_path))
+    last = run.eval_rows()[-1]
+    capsys.readouterr()
+    assert cli.main(["eval", str(run.run_dir), "episodes=2"]) == 0
+    assert json.loads(capsys.readouterr().out)["return_mean"] == last["return_mean"]
+    assert cli.main(["eval", str(run.run_dir), "episodes=2", "seed=9"]) == 0
+    assert json.loads(capsys.readouterr().out)["return_mean"] != last["return_mean"]
+
+
 def test_make_env_by_env_name_and_bad_input(tmp_path):
     env = visrep.make_env("fake", from_pixels=False, episode_steps=5)
     obs, _ = env.reset(seed=0)

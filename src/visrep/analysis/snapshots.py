@@ -123,7 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from visrep.train.builders import build_eval_env
-    from visrep.train.evaluate import episode_seed
+    from visrep.train.evaluate import EPISODE_SALT, episode_seed
 
     cfg, agent, path = load_agent(args.run_dir, args.device)
     env = build_eval_env(cfg)  # the loops' eval env
@@ -132,7 +132,7 @@ def main(args: argparse.Namespace) -> int:
     if times is None:  # 8 evenly spaced over a 1,000-frame DMC episode
         times = [int(t) for t in np.linspace(0, 1000 - repeat, 8) // repeat * repeat]
     steps = {t // repeat for t in times}
-    frames, rewards = run_episode(agent, env, steps, episode_seed(cfg.seed + 7_919, args.episode))
+    frames, rewards = run_episode(agent, env, steps, episode_seed(cfg.seed + EPISODE_SALT, args.episode))
     kept = [t for t in times if t // repeat in frames]
     if not kept:
         raise ValueError(

@@ -117,9 +117,9 @@ def load_policy(run_dir: Path, cfg):
     import torch
 
     from visrep import checkpoint
-    from visrep.train.builders import build_agent, build_env
+    from visrep.train.builders import build_agent, build_eval_env
 
-    env = build_env(cfg, cfg.seed + 20_000, evaluation=True)  # visrep eval's env and seed
+    env = build_eval_env(cfg, cfg.seed)  # the loops' (and visrep eval's) evaluation env
     agent = build_agent(cfg, env.observation_space, env.action_space, torch.device("cpu"))
     found = checkpoint.load_newest_good(run_dir, "cpu", warn=lambda m: print(f"visrep analyze: {m}", file=sys.stderr))
     if found is None:
@@ -130,9 +130,9 @@ def load_policy(run_dir: Path, cfg):
 
 def play_episode(agent, env, seed: int) -> np.ndarray:
     """uint8 (T, C*S, H, W): the observations the policy acted on in ``visrep eval``'s first episode."""
-    from visrep.train.evaluate import episode_seed
+    from visrep.train.evaluate import EPISODE_SALT, episode_seed
 
-    obs, _ = env.reset(seed=episode_seed(seed + 20_000 + 7_919, 0))
+    obs, _ = env.reset(seed=episode_seed(seed + EPISODE_SALT, 0))
     seen, done = [], False
     while not done:
         seen.append(np.asarray(obs))

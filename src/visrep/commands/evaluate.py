@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from visrep.train.builders import build_agent, build_env
+    from visrep.train.builders import build_agent, build_eval_env
     from visrep.train.evaluate import evaluate
     from visrep.utils import resolve_device
 
@@ -26,7 +26,7 @@ def main(args: argparse.Namespace) -> int:
     cfg = rundir.load_run_config(args.run_dir)
     episodes = int(options.get("episodes", cfg.eval_episodes or 10))
     seed = int(options.get("seed", cfg.seed))
-    env = build_env(cfg, seed + 20_000, evaluation=True)  # as the loops' evaluation: no training-only shaping
+    env = build_eval_env(cfg, seed)  # the loops' evaluation env and episode seeds: the run's last eval row again
     device = resolve_device(cfg.device)
     agent = build_agent(cfg, env.observation_space, env.action_space, device)
     if args.checkpoint:
@@ -39,7 +39,7 @@ def main(args: argparse.Namespace) -> int:
         path, state = found
     agent.load_state_dict(state["agent"])
     video = args.run_dir / "eval_video.mp4" if args.video else None
-    result = evaluate(agent, env, episodes, seed + 20_000, step=state.get("counters", {}).get("step", 0),
+    result = evaluate(agent, env, episodes, seed, step=state.get("counters", {}).get("step", 0),
                       video_path=video)
     result.update(checkpoint=str(path), episodes=episodes, frame=state.get("counters", {}).get("frame"))
     out = args.run_dir / f"eval_{episodes}ep.json"

@@ -34,8 +34,10 @@ def build_env(cfg: Config, seed: int, evaluation: bool = False):
 
 
 def build_eval_env(cfg: Config, seed: int | None = None):
-    """The evaluation env of a run: ``for_eval()`` config, seed ``cfg.seed + EVAL_SEED_OFFSET``."""
-    return build_env(cfg, cfg.seed + EVAL_SEED_OFFSET if seed is None else seed, evaluation=True)
+    """The evaluation env of a run (``for_eval()`` config) for run seed ``seed`` (default ``cfg.seed``), built
+    with ``seed + EVAL_SEED_OFFSET``: the one rule the loops, ``visrep eval`` and ``visrep analyze`` share (its
+    episodes are ``train.evaluate.episode_seed(seed + EPISODE_SALT, i)``)."""
+    return build_env(cfg, (cfg.seed if seed is None else seed) + EVAL_SEED_OFFSET, evaluation=True)
 
 
 def build_encoder(cfg: Config, obs_shape: tuple):

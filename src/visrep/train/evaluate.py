@@ -12,6 +12,9 @@ import numpy as np
 import torch
 
 
+EPISODE_SALT = 7_919  # evaluation episode i of a run with seed s: episode_seed(s + EPISODE_SALT, i)
+
+
 def episode_seed(base: int, index: int) -> int:
     """Seed of episode ``index``: reproducible and independent of how the run was interrupted."""
     return (base * 1_000_003 + index) % 2**31
@@ -31,7 +34,7 @@ def evaluate(agent, env, episodes: int, seed: int, step: int, video_path: Path |
     returns, lengths, survival = [], [], []
     frames: list | None = [] if video_path is not None else None
     for i in range(episodes):
-        total, length, info = run_episode(agent, env, episode_seed(seed + 7_919, i), step, True,
+        total, length, info = run_episode(agent, env, episode_seed(seed + EPISODE_SALT, i), step, True,
                                           frames if i == 0 else None)
         returns.append(total)
         lengths.append(length)
@@ -46,7 +49,7 @@ def evaluate(agent, env, episodes: int, seed: int, step: int, video_path: Path |
         sampled = []
         for i in range(sampled_episodes):
             with private_rng(episode_seed(seed + 104_729, i)):  # the agent's draws come from here
-                sampled.append(run_episode(agent, env, episode_seed(seed + 7_919, i), step, False)[0])
+                sampled.append(run_episode(agent, env, episode_seed(seed + EPISODE_SALT, i), step, False)[0])
         result.update(spread("sampled_return", sampled))
     return result
 
