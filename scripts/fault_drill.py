@@ -7,7 +7,8 @@ must equal a straight run's. Prints one JSON object.
 
 With ``--disk-mb`` the faulty sweep runs on a tmpfs of that size made for the drill; once a trial has
 checkpointed, a ballast file fills it, and is removed when a trial has stopped on the full disk (as when
-another job frees space) — the sweep's own retry then continues the trial from its last good checkpoint.
+another job frees space) or 20 s after it was written: the sweep waits for the space, then continues the
+trials from their last good checkpoints.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def drill(out: Path, trials: int, workers: int, kills: int, disk_mb: int, timeou
     proc = subprocess.Popen(sweep_command(faulty, trials, workers, "--retries", "3", "--retry-delay", "2"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     killed_at: list[int] = []
-    ballast, filled, freed = where / "ballast.bin", False, False
+    ballast, filled, freed, filled_at = where / "ballast.bin", False, False, 0.0
     try:
         while proc.poll() is None:
             assert time.time() - t1 < timeout, "the faulty sweep ran past its timeout"
@@ -92,11 +93,11 @@ def drill(out: Path, trials: int, workers: int, kills: int, disk_mb: int, timeou
                         f.write(b"\0" * max(0, free - 65536))
                     except OSError:
                         pass
-                filled = True
+                filled, filled_at = True, time.time()
                 events.append(f"{time.time() - t1:.1f}s disk filled ({free // 1024} KB were free)")
             hit = [t for t in trials_now.values() if "space" in (t.get("error") or "").lower()
                    or any("space" in h.get("cause", "").lower() for h in t.get("history", []))]
-            if filled and not freed and (hit or time.time() - t1 > timeout / 2):
+            if filled and not freed and (hit or time.time() - filled_at > 20):  # the space comes back
                 ballast.unlink(missing_ok=True)
                 freed = True
                 events.append(f"{time.time() - t1:.1f}s space back (trials that met the full disk: "

@@ -196,8 +196,9 @@ def test_a_killed_trial_is_retried_while_it_progresses_and_a_repeated_failure_is
     stopped = _trial(tmp_path)  # SIGTERM / SIGINT: someone asked it to stop; not retried
     assert sweep_command.record_exit(stopped, sweep.EXIT_INTERRUPTED, log, tmp_path, policy) is None
     assert stopped["status"] == "interrupted"
-    full = _trial(tmp_path)  # a full disk: retried later (the space may come back)
-    assert sweep_command.record_exit(full, sweep.EXIT_DISK_FULL, log, tmp_path, policy) == 5
+    full = _trial(tmp_path)  # a full disk is not the trial's fault: no retry spent, it waits for room
+    assert sweep_command.record_exit(full, sweep.EXIT_DISK_FULL, log, tmp_path, policy) == 0.0
+    assert full["status"] == "pending" and full["retries_left"] == 2 and "once there is room" in full["error"]
 
 
 def test_a_finished_trial_drops_its_replay_unless_kept(tmp_path):
@@ -211,6 +212,44 @@ def test_a_finished_trial_drops_its_replay_unless_kept(tmp_path):
                                   sweep_command.Policy(2, 1, keep_replay=keep))
         assert trial["status"] == "finished"
         assert (folder / "step_0000000100.replay.npz").exists() == keep and (folder / "step_0000000100.pt").exists()
+
+
+def test_a_worker_that_fails_on_a_short_disk_counts_as_disk_full_and_the_scheduler_waits_for_room(tmp_path,
+                                                                                                 monkeypatch):
+    import shutil
+
+    policy = sweep_command.Policy(retries=0, delay=5, keep_replay=True)
+    trial = _trial(tmp_path, retries_left=0)
+    usage = shutil.disk_usage(tmp_path)
+    short = type(usage)(usage.total, usage.total - 1000, 1000)  # 1000 bytes free
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: short)
+    log = sweep.log_path(tmp_path, trial)  # its log is empty: the worker could not even write its error
+    assert sweep_command.record_exit(trial, 1, log, tmp_path, policy) == 0.0  # retried even with --retries 0
+    assert trial["history"][-1]["cause"].startswith("disk full (0 MB free")
+    launched = []
+
+    def launch(sweep_dir, trial, action):
+        launched.append(trial["id"])
+        return FakeDone()
+
+    class FakeDone:
+        pid = 1
+
+        def poll(self):
+            return 0
+
+    calls = {"n": 0}
+
+    def sleep(seconds):  # the space comes back after three polls
+        calls["n"] += 1
+        if calls["n"] == 3:
+            monkeypatch.setattr(shutil, "disk_usage", lambda path: usage)
+
+    monkeypatch.setattr(sweep_command.time, "sleep", sleep)
+    trial["status"] = "pending"
+    sweep_command.run_local(tmp_path, {"trials": [trial]}, [(trial, "resume")], workers=1,
+                            table=sweep_command.LiveTable([]), launch=launch, poll=0, policy=policy)
+    assert launched == [trial["id"]] and calls["n"] >= 3 and trial["status"] == "finished"
 
 
 def test_the_manifest_writer_survives_a_full_disk(tmp_path, monkeypatch, capsys):

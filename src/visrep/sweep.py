@@ -274,6 +274,23 @@ def retry_delay(trial: dict[str, Any], base: float) -> float:
 
 
 # ---------------------------------------------------------------------------- disk
+def room(run_dir: Path) -> tuple[int, int]:
+    """(free bytes, bytes a (re)start of this trial needs) on the run dir's file system: its newest
+    checkpoint's files with a quarter more (the next one is written beside them), plus the checkpoint
+    headroom; for a trial without a checkpoint, the headroom alone."""
+    import shutil
+
+    from visrep.checkpoint import headroom, latest
+
+    folder = Path(run_dir)
+    while not folder.exists():
+        folder = folder.parent
+    newest = latest(run_dir) if Path(run_dir).is_dir() else None
+    files = [newest, newest.with_suffix(".replay.npz")] if newest is not None else []
+    need = int(1.25 * sum(p.stat().st_size for p in files if p.is_file())) + headroom(folder)
+    return shutil.disk_usage(folder).free, need
+
+
 def expected_disk(cfg: Any) -> int:
     """At most the bytes a running trial of ``cfg`` keeps on disk: its replay file (the filled part of
     the buffer, written beside the previous one for a moment at each checkpoint) with a small margin for
@@ -334,7 +351,10 @@ def main(argv: list[str]) -> int:
 
         if err.errno not in (errno.ENOSPC, errno.EDQUOT):
             raise
-        print(f"{type(err).__name__}: {err}", file=sys.stderr)  # one line: the scheduler retries it later
+        try:  # one line (the log itself may be on the full disk): the scheduler waits for space, then resumes
+            print(f"{type(err).__name__}: {err}", file=sys.stderr, flush=True)
+        except OSError:
+            pass
         return EXIT_DISK_FULL
     return 0 if status == "finished" else EXIT_INTERRUPTED
 

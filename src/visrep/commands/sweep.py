@@ -129,6 +129,13 @@ def record_exit(trial: dict[str, Any], code: int, log: Path, sweep_dir: Path | N
     policy = policy or Policy()
     cause = cause_of(code, log)
     run_dir = Path(sweep_dir) / trial["id"] if sweep_dir is not None else None
+    full = code == sweep.EXIT_DISK_FULL
+    if code not in (0, sweep.EXIT_INTERRUPTED) and run_dir is not None:
+        free, need = sweep.room(run_dir)
+        if full or free < need:  # a worker on a full disk may not even get its log line out
+            from visrep.errors import mib
+
+            cause, full = f"disk full ({mib(free)} free, ~{mib(need)} needed)", True
     end = sweep.checkpoint_frame(run_dir) if run_dir is not None else 0
     sweep.note_attempt(trial, cause, trial.get("from_frame", 0), end)
     trial.pop("pid", None)
@@ -139,9 +146,16 @@ def record_exit(trial: dict[str, Any], code: int, log: Path, sweep_dir: Path | N
 
             trial["replay_dropped_bytes"] = drop_replays(run_dir)
         return None
-    resumable = code < 0 or code in (sweep.EXIT_INTERRUPTED, sweep.EXIT_DISK_FULL)
+    resumable = code < 0 or code == sweep.EXIT_INTERRUPTED or full
     trial.update(status="interrupted" if resumable else "failed", error=cause)
     if code == sweep.EXIT_INTERRUPTED:
+        return None
+    if full:  # not the trial's fault: no retry spent; the scheduler starts it again once there is room
+        verdict = sweep.retry_verdict(trial, 1)
+        if verdict == "retry":
+            trial.update(status="pending", error=f"{cause}; resumes once there is room")
+            return 0.0
+        trial.update(status="failed", error=f"{cause} ({verdict}, with room at its start)")
         return None
     verdict = sweep.retry_verdict(trial, trial.get("retries_left", 0))
     if verdict != "retry":
@@ -202,11 +216,22 @@ def run_local(sweep_dir: Path, manifest: dict, todo: list[tuple[dict, str]], wor
     for trial, _, _ in queue:
         trial["retries_left"] = policy.retries
     running: dict[str, tuple[Any, dict]] = {}
+    waiting_for_space = False
     try:
         while queue or running:
             ready = [item for item in queue if item[2] <= time.time()]
             while ready and len(running) < workers:
                 item = ready.pop(0)
+                free, need = sweep.room(Path(sweep_dir) / item[0]["id"])
+                if free < need:  # a full disk: nothing starts until there is room (said once)
+                    if not waiting_for_space:
+                        from visrep.errors import mib
+
+                        print(f"sweep: waiting for disk space ({mib(free)} free in {sweep_dir}, {item[0]['id']} "
+                              f"needs ~{mib(need)}); trials go on once there is room", file=sys.stderr)
+                    waiting_for_space = True
+                    break
+                waiting_for_space = False
                 queue.remove(item)
                 trial, action, _ = item
                 proc = launch(sweep_dir, trial, action)
@@ -339,6 +364,9 @@ def run_ray(sweep_dir: Path, manifest: dict, todo: list[tuple[dict, str]], addre
         write()
         while refs or waiting:
             for item in [w for w in waiting if w[1] <= time.time()]:
+                free, need = sweep.room(Path(sweep_dir) / item[0]["id"])
+                if free < need:  # a full disk: resubmitted once there is room
+                    continue
                 waiting.remove(item)
                 submit(item[0])
                 write()
