@@ -56,7 +56,8 @@ trials = json.loads((faulty / "sweep.json").read_text())["trials"]
 same = {t["id"]: (faulty / t["id"] / "eval.csv").read_text() == (out / "straight" / t["id"] / "eval.csv").read_text()
         for t in trials}
 print(stderr[-1500:], file=sys.stderr)
-print(json.dumps({"node_killed": killed, "exit_code": proc.returncode, "statuses": {t["id"]: t["status"] for t in trials},
+print(json.dumps({"node_killed": killed, "exit_code": proc.returncode,
+                  "statuses": {t["id"]: t["status"] for t in trials},
                   "attempts": {t["id"]: t.get("attempts", 0) for t in trials},
                   "causes": {t["id"]: [h["cause"] for h in t.get("history", []) if h["cause"]] for t in trials},
                   "eval_csv_identical": same, "all_identical": all(same.values())}))

@@ -298,7 +298,7 @@ def test_the_joint_step_with_an_objective_is_the_shared_objective_step(monkeypat
 
 def test_drqv2_oscillation_indicator_reads_the_critics_encoder_gradient():
     # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's critic gradient
-    from visrep.analysis.oscillation import last_conv_weight
+    from visrep.oscillation import last_conv_weight
 
     agent = drqv2(oscillation_window=2)
     weight, grads = last_conv_weight(agent.encoder), []

@@ -214,7 +214,7 @@ def test_representation_step_trains_the_online_encoder_and_its_heads_only():
 def test_oscillation_indicator_reads_the_online_encoders_representation_gradient():
     # agent.oscillation_window=2: after two representation steps the indicator is
     # (|g1| + |g2|) / |g1 + g2| of f^o's last conv gradient (the TD steps in between do not count)
-    from visrep.analysis.oscillation import last_conv_weight
+    from visrep.oscillation import last_conv_weight
 
     agent, data = build(oscillation_window=2), batch()
     weight, grads = last_conv_weight(agent.encoder), []

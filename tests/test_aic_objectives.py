@@ -18,13 +18,13 @@ from tests.joint_helpers import (
 )
 
 from visrep import registry
-from visrep.analysis.oscillation import OscillationMeter, last_conv_weight, oscillation_hook
 from visrep.encoders.identity import make_identity
 from visrep.errors import ConfigError
 from visrep.objectives.aic_functional import bisim_loss, deepmdp_terms, dynamics_terms
 from visrep.objectives.deepmdp import DeepMDPConfig, make_deepmdp
 from visrep.objectives.dynamics import DynamicsHeads
 from visrep.objectives.topology import TopologyDistillation
+from visrep.oscillation import OscillationMeter, last_conv_weight, oscillation_hook
 
 
 def hand_topology(teacher, student, eps):

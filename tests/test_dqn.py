@@ -210,7 +210,7 @@ def test_drq_target_is_the_mean_over_k_views_and_loss_the_mean_over_m():
 
 def test_oscillation_indicator_reads_the_encoders_td_gradient_before_clipping():
     # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's gradient
-    from visrep.analysis.oscillation import last_conv_weight
+    from visrep.oscillation import last_conv_weight
 
     _, _, agent = build(["agent.oscillation_window=2", "agent.grad_clip=1e-6"])  # clipping must not change it
     weight, grads = last_conv_weight(agent.encoder), []

@@ -340,7 +340,7 @@ def test_bf16_channels_last_pixel_update_tracks_fp32():
 def test_oscillation_indicator_reads_the_encoders_gradient_per_minibatch_before_clipping():
     # agent.oscillation_window=2 with two minibatch steps per update: (|g1| + |g2|) / |g1 + g2| of the
     # last conv's gradient, unchanged by clipping at 1e-6; silent when off and when the encoder is frozen
-    from visrep.analysis.oscillation import last_conv_weight
+    from visrep.oscillation import last_conv_weight
 
     space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
     frames = np.random.default_rng(1).integers(0, 255, (4, 4, 96, 96), dtype=np.uint8)

@@ -169,7 +169,8 @@ def test_killed_worker_resumes_from_its_checkpoint_failed_trial_waits_for_retry(
     killed_at = max(int(p.stem.split("_")[1]) for p in (good / "checkpoints").glob("step_*.pt"))
     assert killed_at < 400
 
-    again = _sweep(out, "init_from=,/no/such/run", "--retries", "0")  # the same command: resume, report the failure, no retry
+    # the same command: resume, report the failure, no retry
+    again = _sweep(out, "init_from=,/no/such/run", "--retries", "0")
     log = again.communicate(timeout=180)[0]
     assert "1 to run (1 resumed)" in log and "not retried" in log, log
     frames = [int(r["frame"]) for r in read_csv(good / "eval.csv")]

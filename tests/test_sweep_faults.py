@@ -191,7 +191,8 @@ def test_a_killed_trial_is_retried_while_it_progresses_and_a_repeated_failure_is
     assert sweep_command.record_exit(error, 1, log, tmp_path, policy) is not None
     error.update(from_frame=sweep.checkpoint_frame(tmp_path / error["id"]), attempts=2)
     assert sweep_command.record_exit(error, 1, log, tmp_path, policy) is None
-    assert error["status"] == "failed" and error["error"] == "ValueError: agent.lr must be > 0 (failed the same way twice)"
+    assert error["status"] == "failed"
+    assert error["error"] == "ValueError: agent.lr must be > 0 (failed the same way twice)"
 
     stopped = _trial(tmp_path)  # SIGTERM / SIGINT: someone asked it to stop; not retried
     assert sweep_command.record_exit(stopped, sweep.EXIT_INTERRUPTED, log, tmp_path, policy) is None

@@ -16,9 +16,9 @@ import yaml
 
 from visrep import checkpoint, config, rundir
 from visrep.analysis import trajectory
-from visrep.analysis.oscillation import last_conv_weight
 from visrep.cli import main
 from visrep.errors import ConfigError
+from visrep.oscillation import last_conv_weight
 from visrep.train import alternating, off_policy, on_policy
 
 FAST = ["progress=false", "tensorboard=false"]

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import itertools
 import json
-import time
 import shutil
 import sys
+import time
 from pathlib import Path
 from typing import Any
 

@@ -18,20 +18,20 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from visrep import accel
-from visrep.agents.networks import adam, evaluating, mlp
-from visrep.agents.sac import (
+from visrep.agents.augmentation import (
     AGENT_AUGMENTS,
-    _repeat,
     agent_augment,
     augments_target,
     check_target_augment,
     critic_views,
-    optimizer_params,
+    repeat,
 )
+from visrep.agents.networks import adam, evaluating, mlp
+from visrep.agents.step import trainable_params as optimizer_params
 from visrep.agents.targets import soft_update_, td_target
-from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
+from visrep.oscillation import oscillation_metric
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -201,11 +201,11 @@ class DQN:
         eval mode (BatchNorm on running statistics)."""
         k, size = self.cfg.k_target, len(batch)
         aug = self.aug if augments_target(self.cfg) else self.no_aug  # SVEA: the unaugmented s'
-        next_obs = self.inputs.shared(aug(_repeat(batch.next_obs, k)))
+        next_obs = self.inputs.shared(aug(repeat(batch.next_obs, k)))
         with evaluating(self.encoder, self.encoder_target):
             _, next_q_target = self._q_values(self.encoder_target, self.q_target, next_obs)
             next_q_online = self._q_values(self.encoder, self.q, next_obs)[1] if self.cfg.double_q else None
-        target = dqn_target(_repeat(batch.reward, k), _repeat(batch.discount, k), next_q_target, next_q_online)
+        target = dqn_target(repeat(batch.reward, k), repeat(batch.discount, k), next_q_target, next_q_online)
         return target.view(k, size, 1).mean(0)
 
     def _objective_batch(self, batch: Batch) -> Batch:

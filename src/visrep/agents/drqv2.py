@@ -16,12 +16,13 @@ import torch
 from torch import Tensor, nn
 
 from visrep import accel
+from visrep.agents.augmentation import AGENT_AUGMENTS, agent_augment
 from visrep.agents.networks import TwinQ, adam, evaluating, mlp
-from visrep.agents.sac import AGENT_AUGMENTS, agent_augment, optimizer_params
+from visrep.agents.step import trainable_params as optimizer_params
 from visrep.agents.targets import soft_update_, td_target
-from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import check_finite, check_sizes
+from visrep.oscillation import oscillation_metric
 from visrep.types import Batch
 from visrep.utils import autocast
 

@@ -28,9 +28,9 @@ from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate:
     ppo_loss,
 )
 from visrep.agents.targets import gae
-from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.errors import check_sizes
+from visrep.oscillation import oscillation_metric
 from visrep.types import Batch
 from visrep.utils import autocast
 

@@ -16,14 +16,23 @@ import torch
 from torch import Tensor, nn
 
 from visrep import accel
-from visrep import augment as augmentations
+from visrep.agents.augmentation import (  # noqa: F401 - AGENT_AUGMENTS, agent_augment re-exported (presets, tests)
+    AGENT_AUGMENTS,
+    agent_augment,
+    augments_target,
+    check_target_augment,
+    critic_views,
+    repeat,
+    svea_stream_metrics,
+)
+from visrep.agents.diagnostics import batch_diagnostics, feature_probe, grad_norm  # noqa: F401 - re-exported
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
 from visrep.agents.step import trainable_params
 from visrep.agents.targets import soft_update_, td_target
-from visrep.analysis.oscillation import oscillation_metric
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.objectives.step import objective_step
+from visrep.oscillation import oscillation_metric
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -95,74 +104,7 @@ class SACConfig:
         check_target_augment(self)
 
 
-TARGET_AUGMENTS = ("auto", "augmented", "clean")
-
-
-def augments_target(cfg) -> bool:
-    """Whether the target's next observations get the weak augmentation ``agent.augment``: DrQ and RAD
-    augment s and s' alike; SVEA computes its target from the unaugmented s' (task-adaptation study
-    Eq. 10 and Alg. 1; SVEA's code shifts the current observation only). ``agent.target_augment``:
-    auto (that rule), augmented or clean. Shared by SAC and DQN."""
-    if cfg.target_augment == "auto":
-        return not cfg.svea
-    return cfg.target_augment == "augmented"
-
-
-def check_target_augment(cfg) -> None:
-    """``agent.target_augment`` is known, and K > 1 target views are not K copies of one clean s'."""
-    if cfg.target_augment not in TARGET_AUGMENTS:
-        raise ConfigError(f"agent.target_augment={cfg.target_augment!r}; choose one of: {', '.join(TARGET_AUGMENTS)}")
-    if cfg.k_target > 1 and cfg.augment != "none" and not augments_target(cfg):
-        why = "SVEA's target is unaugmented (Eq. 10)" if cfg.target_augment == "auto" else "agent.target_augment=clean"
-        raise ConfigError(f"agent.k_target={cfg.k_target} averages the target over K augmented next observations, but "
-                          f"{why}; set agent.k_target=1, or agent.target_augment=augmented for DrQ's averaged target")
-
-
-AGENT_AUGMENTS = ("none", "shift", "resized_crop", "translate", "conv", "overlay")
-
-
-def agent_augment(name: str, pad: int, inputs: accel.InputPath | None = None):
-    """An augmentation that keeps the input shape, as the RL agents need.
-
-    shift: DrQ's pad-and-crop by ``pad`` pixels (written straight in the layout and dtype of the
-    agent's ``inputs`` when given); resized_crop: RAD's crop (a random crop of at least H - 2*pad
-    pixels, resized back); translate: RAD's translate; conv / overlay: SVEA's.
-    """
-    if name == "shift" and inputs is not None:
-        return inputs.shift(pad)
-    if name == "conv" and inputs is not None:
-        return inputs.random_conv()
-    return augmentations.build(name, pad=pad)  # the one builder (objectives use it too)
-
-
 optimizer_params = trainable_params  # the one definition lives in agents/step.py
-
-
-def critic_views(obs: Tensor, aug, m_q: int, svea_aug=None, svea_weights: tuple[float, float] = (0.5, 0.5)
-                 ) -> tuple[Tensor, list[float]]:
-    """The observations a critic regresses, with their loss weights: DrQ's ``m_q`` augmented views
-    (mean over M), or, given ``svea_aug``, SVEA's two streams [aug(s), svea_aug(aug(s))] (Eq. 10,
-    m_q == 1). Shared by SAC and DQN."""
-    views = aug(_repeat(obs, m_q))
-    if svea_aug is None:
-        return views, [1.0 / m_q] * m_q
-    # both streams in the clean stream's layout and float dtype (bf16 channels_last on the fast path,
-    # whose fused conv casts its input to bf16 anyway): no fp32 round trip of the batch
-    dtype = views.dtype if views.is_floating_point() else torch.float32
-    layout = (torch.channels_last if views.is_contiguous(memory_format=torch.channels_last)
-              and not views.is_contiguous() else torch.contiguous_format)
-    strong = svea_aug(views).to(dtype=dtype, memory_format=layout)
-    return torch.cat([views.to(dtype=dtype, memory_format=layout), strong]), list(svea_weights)
-
-
-def svea_stream_metrics(q1: Tensor, squared_td: Tensor, size: int) -> dict[str, float]:
-    """SVEA's two streams side by side (rows [0, size) clean, [size, 2 size) strong; docs/methods/svea.md,
-    "Why it trailed RAD"): each stream's unweighted TD loss (Q1 and Q2 squared errors, mean over rows), the
-    strong stream's mean Q1, and the mean |Q1(clean) - Q1(strong)| of the same (s, a): how far the random
-    conv moves the critic's value of one state-action. Detached; costs nothing beside the update."""
-    clean, strong = q1[:size], q1[size:]
-    return {"svea/clean_loss": squared_td[:size].mean().item(), "svea/strong_loss": squared_td[size:].mean().item(),
-            "svea/strong_q": strong.mean().item(), "svea/q_gap": (clean - strong).abs().mean().item()}
 
 
 class SAC:
@@ -322,7 +264,7 @@ class SAC:
         statistics, left unchanged)."""
         k, size = self.cfg.k_target, len(batch)
         aug = self.aug if augments_target(self.cfg) else self.no_aug
-        next_obs = self.inputs.shared(aug(_repeat(batch.next_obs, k)))  # two encoders read it
+        next_obs = self.inputs.shared(aug(repeat(batch.next_obs, k)))  # two encoders read it
         with evaluating(self.encoder, self.encoder_target):
             with autocast(self.device, self.precision):
                 next_trunk = self._trunk(self.encoder, next_obs)
@@ -507,40 +449,6 @@ def make_sac(cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space,
     return SAC(cfg, encoder, obs_shape, action_space, device, objective, precision, channels_last)
 
 
-def grad_norm(params) -> float:
-    """The global L2 norm of these parameters' gradients (those without one skipped)."""
-    grads = [p.grad.detach().float() for p in params if p.grad is not None]
-    return float(torch.linalg.vector_norm(torch.stack([g.norm() for g in grads]))) if grads else 0.0
-
-
-@torch.no_grad()
-def feature_probe(q_net: nn.Sequential, z: Tensor, action: Tensor, next_z: Tensor, next_action: Tensor,
-                  device: torch.device | str = "cpu", precision: str = "fp32") -> dict[str, float]:
-    """How alike the critic sees consecutive states (issue 12; DR3, Kumar et al. 2021): with phi the
-    last hidden layer of ``q_net`` (an MLP ending in a Linear), the mean over the batch of
-    ``phi(s, a) . phi(s', a')`` (``feature_dot``, DR3's co-adaptation measure) and of its cosine
-    (``feature_cos``), and the mean cosine of the encoder features ``z(s), z(s')`` (``z_cos_next``). A
-    TD update on Q(s, a) moves Q(s', a') by about the step times ``phi . phi'``: as consecutive states'
-    features align, the bootstrap chases its own update and over-estimation feeds back."""
-    with autocast(device, precision):
-        phi = q_net[:-1](torch.cat([z, action], dim=-1)).float()
-        phi_next = q_net[:-1](torch.cat([next_z, next_action], dim=-1)).float()
-    cos = torch.nn.functional.cosine_similarity
-    return {"diagnostics/feature_dot": (phi * phi_next).sum(-1).mean().item(),
-            "diagnostics/feature_cos": cos(phi, phi_next, dim=-1).mean().item(),
-            "diagnostics/z_cos_next": cos(z.float(), next_z.float(), dim=-1).mean().item()}
-
-
-def batch_diagnostics(batch: Batch, target_q: Tensor, z_norm: Tensor) -> dict[str, float]:
-    """Cheap per-update facts about what the critic regressed (issue 12): the batch's largest |r| and its
-    smallest / mean discount, the largest target, and the mean L2 norm of the encoder features z."""
-    return {"diagnostics/reward_abs_max": batch.reward.abs().max().item(),
-            "diagnostics/discount_min": batch.discount.min().item(),
-            "diagnostics/discount_mean": batch.discount.mean().item(),
-            "diagnostics/target_q_max": target_q.max().item(),
-            "diagnostics/z_norm": z_norm.mean().item()}
-
-
 def _zero_grad(optimizers: list) -> None:
     for opt in optimizers:
         if opt is not None:
@@ -550,7 +458,3 @@ def _zero_grad(optimizers: list) -> None:
 def _backward(loss: Tensor, name: str, inputs: list[Tensor] | None = None) -> None:
     check_finite(loss.item(), name, "a SAC update")  # before backward: no non-finite gradient reaches a weight
     loss.backward(inputs=inputs)
-
-
-def _repeat(x: Tensor, times: int) -> Tensor:
-    return x if times == 1 else x.repeat(times, *[1] * (x.dim() - 1))

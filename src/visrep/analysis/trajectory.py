@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from torch import nn
 
-from visrep.analysis.oscillation import last_conv_weight
 from visrep.errors import ConfigError
+from visrep.oscillation import last_conv_weight
 
 FOLDER = "trajectory"
 META = "meta.json"

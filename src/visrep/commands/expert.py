@@ -23,7 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from visrep import config, rundir
     from visrep.commands.train import run as train
-    from visrep.imitation.expert import ExpertConfig, record_from_run
+    from visrep.imitation.expert import ExpertConfig
+    from visrep.train.expert import record_from_run
 
     if args.from_run is not None:
         options = ([args.preset] if args.preset else []) + list(args.overrides)

@@ -419,7 +419,8 @@ def disk_line(sweep_dir: Path, needs: list[int], workers: int, keep_replay: bool
     free = shutil.disk_usage(folder).free
     at_once = sum(sorted(needs, reverse=True)[:workers])
     left = sum(needs) if keep_replay else 0
-    line = (f"disk: up to ~{mib(max(needs))} per running trial (replay + checkpoint), ~{mib(at_once)} with {workers} at "
+    line = (f"disk: up to ~{mib(max(needs))} per running trial (replay + checkpoint), ~{mib(at_once)} with {workers} "
+            "at "
             f"once; finished trials {'keep theirs: ~' + mib(left) + ' in all' if keep_replay else 'drop their replay'}"
             f"; {mib(free)} free on {folder}")
     if max(at_once, left) > free:

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-
 EPISODE_SALT = 7_919  # evaluation episode i of a run with seed s: episode_seed(s + EPISODE_SALT, i)
 
 
