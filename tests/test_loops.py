@@ -344,3 +344,19 @@ def test_a_damaged_latest_checkpoint_is_named_and_the_newest_good_one_resumes(tm
         path.write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="no checkpoint in .* loads"):
         off_policy.run(config.from_dict({**half.to_dict(), "frames": 2000}), run_b, resume=True)
+
+
+@pytest.mark.parametrize("paradigm", ["off_policy", "alternating"])
+def test_a_run_closes_its_envs_when_it_ends(tmp_path, monkeypatch, paradigm):
+    """``Parts.close`` runs when a loop ends (the envs' renderers and simulators go with the run)."""
+    from visrep.train import builders
+
+    closed = []
+    monkeypatch.setattr(builders.Parts, "close", lambda self: closed.append((self.env, self.eval_env)))
+    extra = (["paradigm=alternating", "agent.name=aic", "agent.batch_size=16", "agent.hidden_dim=32",
+              "agent.dynamics_hidden_dim=32", "encoder.name=conv4", "encoder.feature_dim=16", "env.episode_steps=20",
+              "alternate.collect_frames=60", "alternate.policy_updates=3", "alternate.max_epochs=2",
+              "alternate.min_epochs=2"] if paradigm == "alternating" else [])
+    code = main(["train", "debug", f"runs_dir={tmp_path}", "frames=300", "seed_frames=100", "eval_every_frames=300",
+                 "eval_episodes=1", "checkpoint_every_frames=0", *FAST, *extra])
+    assert code == 0 and len(closed) == 1 and all(env is not None for env in closed[0])

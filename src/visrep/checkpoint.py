@@ -43,7 +43,7 @@ def save(run_dir: Path, frame: int, state: dict[str, Any], replay=None, keep: in
     folder = checkpoint_dir(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"step_{frame:010d}.pt"
-    need = state_nbytes(state) + (int(replay.saved_nbytes) if replay is not None else 0)
+    need = state_nbytes(state) + int(getattr(replay, "saved_nbytes", 0) or 0)  # any object with save(path)
     make_room(run_dir, path, need)
     replay_file = path.with_suffix(".replay.npz")
     tmp = path.with_name(path.name + ".tmp")

@@ -101,7 +101,7 @@ class AlternatingTrainer:
         self.session = Session(cfg, run_dir, cycle=0, stage=COLLECT, collect_until=cfg.seed_frames, epoch=0,
                                position=0, stage_updates=0, epoch_loss_sum=0.0, epoch_loss_count=0,
                                prev_epoch_loss=math.inf, rep_updates=0, policy_updates=0)
-        parts = build_parts(cfg)
+        self.parts = parts = build_parts(cfg)
         self.env, self.eval_env, self.agent, self.device = parts.env, parts.eval_env, parts.agent, parts.device
         self.action_repeat = parts.action_repeat
         self.replay = build_replay(cfg, self.env)
@@ -172,6 +172,7 @@ class AlternatingTrainer:
                 self.save()
         finally:
             s.close()
+            self.parts.close()  # the envs' renderers and simulators go with the run
         return {"stopped": False, "frame": c["frame"], "eval": s.last_eval}
 
     def _next_stage(self) -> None:

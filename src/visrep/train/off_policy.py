@@ -27,7 +27,7 @@ class OffPolicyTrainer:
     def __init__(self, cfg: Config, run_dir: Path):
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.session = Session(cfg, run_dir)
-        parts = build_parts(cfg)
+        self.parts = parts = build_parts(cfg)
         self.env, self.eval_env, self.agent, self.device = parts.env, parts.eval_env, parts.agent, parts.device
         self.action_repeat = parts.action_repeat
         self.replay = build_replay(cfg, self.env)
@@ -85,6 +85,7 @@ class OffPolicyTrainer:
                 self.save()
         finally:
             s.close()
+            self.parts.close()  # the envs' renderers and simulators go with the run
         return {"stopped": False, "frame": c["frame"], "eval": s.last_eval}
 
     def _run_episode(self) -> None:

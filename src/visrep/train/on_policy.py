@@ -53,7 +53,7 @@ class OnPolicyTrainer:
     def __init__(self, cfg: Any, run_dir: Path):
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.session = Session(cfg, run_dir, updates=0)
-        parts = build_parts(cfg)
+        self.parts = parts = build_parts(cfg)
         self.env, self.eval_env, self.agent, self.device = parts.env, parts.eval_env, parts.agent, parts.device
         self.repeat = parts.action_repeat
         agent = self.agent
@@ -92,8 +92,7 @@ class OnPolicyTrainer:
                     s.bar.write(s.stopped_message(), file=sys.stderr)
         finally:
             s.close()
-            self.env.close()
-            self.eval_env.close()
+            self.parts.close()
         wall = time.time() - self.start_time
         return {"stopped": s.stop.requested, "frame": c["frame"], "eval": s.last_eval, "episodes": c["episode"],
                 "updates": c["updates"], "best_return": c["best_return"], "wall_seconds": wall,
