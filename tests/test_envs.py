@@ -89,6 +89,32 @@ def test_dmc_pixels_spaces_render_and_time_limit():
 
 
 @needs_dmc
+def test_humanoid_egocentric_camera_and_depth_observation():
+    """The task-adaptation report's humanoid camera (egocentric, id 2) sees another image than camera 0,
+    and its depth-map option gives one uint8 channel per frame, near dark, far bright, within 0..255."""
+    import dataclasses
+
+    base = DMCConfig(task="humanoid_stand", size=32, render="fast", frame_stack=3, action_repeat=2)
+    frames = {}
+    for camera in (0, 2):
+        env = make_dmc(dataclasses.replace(base, camera=camera), seed=0)
+        frames[camera], _ = env.reset(seed=0)
+        env.close()
+    assert frames[0].shape == frames[2].shape == (9, 32, 32)
+    assert np.abs(frames[0].astype(int) - frames[2].astype(int)).mean() > 10
+    env = make_dmc(dataclasses.replace(base, camera=2, observation="depth", depth_max=5.0), seed=0)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.shape == obs.shape == (3, 32, 32) and obs.dtype == np.uint8
+    obs, *_ = env.step(env.action_space.sample())
+    assert obs.min() < obs.max() and env.render().shape == (32, 32, 3)  # a grey frame for videos
+    env.close()
+    with pytest.raises(ValueError, match="depth_max"):
+        DMCConfig(observation="depth", depth_max=0)
+    from visrep import config
+
+    assert config.load("transfer/humanoid_stand-svea").env.camera == 2
+
+
 def test_dmc_pixel_seeding_is_deterministic():
     first = make_dmc(SMALL_PIXELS, seed=3)
     second = make_dmc(SMALL_PIXELS, seed=3)

@@ -21,7 +21,7 @@ from visrep.encoders.base import Encoder, delta_orthogonal_init_, load_trunk_wei
 @dataclass(frozen=True)
 class ConvConfig:
     name: str = "conv"
-    depth: int = 4  # number of conv layers (SAC-AE / DrQ: 4; task-adaptation study: 6)
+    depth: int = 4  # conv layers: SAC-AE / DrQ 4; the task-adaptation presets 6 (docs/methods/transfer.md)
     channels: int = 32
     kernel: int = 3
     first_stride: int = 2

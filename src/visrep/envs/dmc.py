@@ -50,6 +50,10 @@ class DMCConfig:
     frame_stack: int = 0  # 0: 3 for pixels, 1 for states (state SAC stacks nothing)
     action_repeat: int = 0  # 0: PIXEL_ACTION_REPEAT for pixels, 1 for states
     render: Literal["standard", "fast"] = "standard"  # fast: no shadows or reflections
+    # depth: one uint8 channel per frame, the camera's depth clipped to depth_max metres and scaled to
+    # 0..255 (the task-adaptation report "tried depth maps" for humanoid; it names no scale)
+    observation: Literal["rgb", "depth"] = "rgb"
+    depth_max: float = 10.0
 
     def __post_init__(self) -> None:
         if "_" not in self.task:
@@ -68,6 +72,8 @@ class DMCConfig:
             raise ValueError(
                 f"action_repeat={self.action_repeat} must be >= 1, or 0 for the default"
             )
+        if self.depth_max <= 0:
+            raise ValueError(f"depth_max={self.depth_max} must be a positive distance in metres")
 
 
 def default_action_repeat(task: str, from_pixels: bool) -> int:
@@ -104,7 +110,8 @@ def make_dmc(cfg: DMCConfig, seed: int) -> gymnasium.Env:
     """
     domain, task = split_task(cfg.task)
     facts = resolved(cfg)
-    env: gymnasium.Env = DMCEnv(domain, task, seed, cfg.size, facts["camera"], cfg.render == "fast")
+    env: gymnasium.Env = DMCEnv(domain, task, seed, cfg.size, facts["camera"], cfg.render == "fast",
+                                depth_max=cfg.depth_max if cfg.observation == "depth" else 0.0)
     if cfg.from_pixels:
         env.unwrapped.render()  # fail at build time, not mid-run, if OpenGL is missing
     env = ActionRepeat(env, facts["action_repeat"])
@@ -146,11 +153,13 @@ class DMCEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array"]}
 
-    def __init__(self, domain: str, task: str, seed: int, size: int, camera: int, fast: bool):
+    def __init__(self, domain: str, task: str, seed: int, size: int, camera: int, fast: bool,
+                 depth_max: float = 0.0):
         suite = import_suite()
         self.render_mode = "rgb_array"
         self._env = suite.load(domain, task, task_kwargs={"random": seed})
         self._size, self._camera, self._fast = size, camera, fast
+        self._depth_max = float(depth_max)  # > 0: render() gives depth, (size, size, 1) uint8
         self._renderer: Any = None
         spec = self._env.action_spec()
         self._low = np.broadcast_to(spec.minimum, spec.shape).astype(np.float64)
@@ -187,17 +196,24 @@ class DMCEnv(gymnasium.Env):
         )
 
     def render(self) -> np.ndarray:
-        """The current frame, ``uint8 (size, size, 3)`` RGB."""
+        """The current frame, ``uint8 (size, size, 3)`` RGB, or with depth on ``uint8 (size, size, 1)``:
+        metres from the camera, clipped to ``depth_max``, scaled to 0..255 (near is dark)."""
         import mujoco
 
         if self._renderer is None:
             self._renderer = self._make_renderer()
+            if self._depth_max > 0:
+                self._renderer.enable_depth_rendering()
         self._renderer.update_scene(self._env.physics.data.ptr, camera=self._camera)
         if self._fast:
             # shadows and reflections are most of the software rasteriser's cost (~7x at 84x84)
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        return self._renderer.render()
+        frame = self._renderer.render()
+        if self._depth_max > 0:
+            scaled = np.clip(frame / self._depth_max, 0.0, 1.0) * 255.0
+            return np.rint(scaled).astype(np.uint8)[:, :, None]
+        return frame
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -233,7 +249,8 @@ class RenderObservation(gymnasium.ObservationWrapper):
     def __init__(self, env: gymnasium.Env):
         super().__init__(env)
         size = env.unwrapped._size
-        self.observation_space = spaces.Box(0, 255, (3, size, size), np.uint8)
+        channels = 1 if getattr(env.unwrapped, "_depth_max", 0.0) > 0 else 3
+        self.observation_space = spaces.Box(0, 255, (channels, size, size), np.uint8)
         self._frame: np.ndarray | None = None
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
@@ -242,4 +259,5 @@ class RenderObservation(gymnasium.ObservationWrapper):
 
     def render(self) -> np.ndarray:
         """The latest observed frame ``uint8 (size, size, 3)``, without drawing it again."""
-        return self._frame.copy() if self._frame is not None else self.env.render()
+        frame = self._frame.copy() if self._frame is not None else self.env.render()
+        return np.repeat(frame, 3, axis=2) if frame.shape[2] == 1 else frame  # depth shown as grey

@@ -1,6 +1,7 @@
 description: "task-adaptation study: pixel SAC+AE on humanoid_walk from scratch, paper budget (500k frames)"
 base: dmc/walker_walk-sacae
-env: {task: humanoid_walk}
+env: {task: humanoid_walk, camera: 2}  # the report's egocentric camera (humanoid.xml: back 0, side 1, egocentric 2)
+encoder: {depth: 6}  # the report's appendix: "two more convolutional layers" on the four-layer trunk (docs/methods/transfer.md)
 frames: 500000
 eval_every_frames: 10000
 eval_episodes: 10
