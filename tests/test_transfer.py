@@ -171,3 +171,23 @@ def test_drqv2_head_target_is_synced_on_transfer(tmp_path):
     assert same_params(fresh.head_target, clone_params(source.encoder.head))
     assert same_params(fresh.critic_target, clone_params(source.critic))
     assert set(record["targets"]) == {"head_target", "critic_target"}
+
+
+def test_the_task_adaptation_presets_build_their_six_layer_encoder_and_sacae_decoder():
+    """transfer/* pixel presets: six 3x3 convs (84 -> 41 -> 31 maps), a 4-deconv decoder that still gives
+    back 84x84 frames; the SAC-AE reproduction presets keep four (docs/methods/transfer.md)."""
+    import torch
+    from gymnasium import spaces
+
+    from visrep import config
+    from visrep.train.builders import build_agent
+
+    cfg = config.load("transfer/walker_walk-sacae-quick", ["device=cpu", "precision=fp32"])
+    assert cfg.encoder.depth == 6 and config.load("dmc/walker_walk-sacae").encoder.depth == 4
+    agent = build_agent(cfg, (9, 84, 84), spaces.Box(-1, 1, (6,)), torch.device("cpu"))
+    convs = [m for m in agent.encoder.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert len(convs) == 6
+    obs = torch.randint(0, 256, (2, 9, 84, 84), dtype=torch.uint8)
+    z = agent.encoder(obs)
+    assert z.shape == (2, 50)
+    assert agent.objective.decoder(z).shape[-2:] == (84, 84)
