@@ -49,6 +49,22 @@ def test_visrep_eval_of_the_final_checkpoint_is_the_loops_last_eval_row(tmp_path
     assert json.loads(capsys.readouterr().out)["return_mean"] != last["return_mean"]
 
 
+def test_visrep_eval_at_another_frame_skip_than_training_leaves_the_run_config_alone(tmp_path, capsys):
+    """The decoupled study's InfoMax-Action-FS1 row: trained at one frame skip, evaluated at another
+    (``visrep eval RUN env.action_repeat=1`` on the fake env, ``env.frame_skip=1`` on CarRacing)."""
+    import json
+
+    run = visrep.train("debug", *TINY, "env.action_repeat=2", "eval_episodes=1", seed=1, runs_dir=str(tmp_path))
+    before = (run.run_dir / "config.yaml").read_text()
+    capsys.readouterr()
+    assert cli.main(["eval", str(run.run_dir), "episodes=1", "env.action_repeat=1"]) == 0
+    fs1 = json.loads(capsys.readouterr().out)
+    assert fs1["env_overrides"] == ["env.action_repeat=1"] and fs1["length_mean"] == 50  # 50 agent steps, not 25
+    assert (run.run_dir / "eval_1ep_action_repeat=1.json").is_file()
+    assert (run.run_dir / "config.yaml").read_text() == before  # training's setting stays the run's
+    assert cli.main(["eval", str(run.run_dir), "env.no_such_key=1"]) == 2
+
+
 def test_make_env_by_env_name_and_bad_input(tmp_path):
     env = visrep.make_env("fake", from_pixels=False, episode_steps=5)
     obs, _ = env.reset(seed=0)

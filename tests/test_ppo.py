@@ -370,3 +370,24 @@ def test_oscillation_indicator_reads_the_encoders_gradient_per_minibatch_before_
     assert "diagnostics/oscillation" not in run(PPOConfig(epochs=1, batch_size=2, oscillation_window=2), True)[0]
     with pytest.raises(ValueError, match="oscillation_window"):
         PPOConfig(oscillation_window=-1)
+
+
+def test_the_decoupled_studys_two_tables_from_best_agent_rows():
+    """Table 1: each seed's best agent and a Total pooling the seeds' trials; Table 2: the best seed per
+    agent beside all eight of the study's rows (its external baselines included)."""
+    from visrep.analysis.ppo_report import STUDY_TABLE2, markdown, pooled, study_tables
+
+    rows = [{"run_name": "Raw-Pixel", "seed": 1, "episodes": 100, "return_mean": 800.0, "return_std": 10.0},
+            {"run_name": "Raw-Pixel", "seed": 2, "episodes": 100, "return_mean": 900.0, "return_std": 10.0},
+            {"run_name": "Random-CNN", "seed": 1, "episodes": 100, "return_mean": 5.0, "return_std": 2.0}]
+    mean, std = pooled(rows[:2])
+    assert mean == 850.0 and abs(std - (10.0**2 + 50.0**2) ** 0.5) < 1e-9  # within- and between-seed spread
+    tables = study_tables(rows)
+    first = [(r["seed"], round(r["return_mean"])) for r in tables["table1"][:3]]
+    assert first == [(1, 800), (2, 900), ("Total", 850)]
+    assert [(r["run_name"], r["seed"]) for r in tables["table2"]] == [("Raw-Pixel", 2), ("Random-CNN", 1)]
+    assert len(STUDY_TABLE2) == 8 and "DQN (Prieur 2017)" in STUDY_TABLE2
+    text = markdown({"parameters": {}, "memory": {}, "best_agents": [dict(r, run_dir="/x/a", best_frame=0)
+                                                                      for r in rows]})
+    assert "| Raw-Pixel | Total | 850 ± 51 | 895 ± 46 |" in text
+    assert "| World Models (Ha and Schmidhuber 2018) (study) |" in text

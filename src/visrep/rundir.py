@@ -83,9 +83,9 @@ def point_latest(run_dir: Path) -> None:
     tmp.replace(link)
 
 
-def load_run_config(run_dir: Path, overrides: Sequence[str] = ()) -> config.Config:
+def load_run_config(run_dir: Path, overrides: Sequence[str] = (), save: bool = True) -> config.Config:
     """The run's saved config; ``key=value`` overrides (e.g. a longer budget on resume) are applied
-    and saved back to ``config.yaml``."""
+    and, with ``save``, saved back to ``config.yaml`` (an evaluation's env setting is not)."""
     path = Path(run_dir) / "config.yaml"
     if not path.is_file():
         raise config.ConfigError(f"{run_dir} is not a visrep run dir (no config.yaml)")
@@ -101,5 +101,6 @@ def load_run_config(run_dir: Path, overrides: Sequence[str] = ()) -> config.Conf
     cfg = config.from_dict(data)
     if overrides:
         cfg = config.from_dict(config.merge(cfg.to_dict(), config.parse_overrides(overrides)))
-        config.save(cfg, path)
+        if save:
+            config.save(cfg, path)
     return cfg

@@ -22,12 +22,49 @@ import torch
 from visrep import rundir
 from visrep.data.rollout import RolloutBuffer
 
+# The decoupled study (CarRacing-v0, its tuned setting of Sec. 5.2). Table 2: the best agent of Table 1
+# over 100 consecutive trials, beside the leaderboard's external baselines, in the report's order.
 STUDY_TABLE2 = {
+    "World Models (Ha and Schmidhuber 2018)": "906 ± 21",
     "Raw-Pixel": "904 ± 22",
     "VAE-Frameskip": "786 ± 169",
+    "InfoMax-Action-FS1": "762 ± 103",
+    "A3C (Jang et al. 2017)": "652 ± 10",
     "InfoMax-Action": "646 ± 164",
+    "DQN (Prieur 2017)": "343 ± 18",
     "Random-CNN": "72 ± 38",
 }
+# Table 1: each seed's best agent over 100 trials; "Total" pools the six seeds' trials.
+STUDY_TABLE1_TOTAL = {"Raw-Pixel": "895 ± 46", "VAE-Frameskip": "704 ± 218", "InfoMax-Action": "355 ± 274",
+                      "InfoMax-Action-FS1": "429 ± 306", "Random-CNN": "4 ± 65"}
+
+
+def pooled(rows: list[dict[str, Any]]) -> tuple[float, float]:
+    """Mean and std over all trials of several runs' best agents, from each run's mean, std (population)
+    and episode count, as Table 1's Total row pools its six seeds."""
+    n = sum(r["episodes"] for r in rows)
+    mean = sum(r["return_mean"] * r["episodes"] for r in rows) / n
+    second = sum((r["return_std"] ** 2 + r["return_mean"] ** 2) * r["episodes"] for r in rows) / n
+    return mean, max(second - mean * mean, 0.0) ** 0.5
+
+
+def study_tables(best_agents: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Table 1 (each seed's best agent, then a Total per run name pooling its seeds) and Table 2 (the best
+    seed's agent per run name): the report's two views of the same 100-trial evaluations."""
+    by_name: dict[str, list[dict[str, Any]]] = {}
+    for row in best_agents:
+        by_name.setdefault(row["run_name"], []).append(row)
+    table1, table2 = [], []
+    for name, rows in by_name.items():
+        for row in rows:
+            table1.append({"run_name": name, "seed": row.get("seed"), "return_mean": row["return_mean"],
+                           "return_std": row["return_std"]})
+        mean, std = pooled(rows)
+        table1.append({"run_name": name, "seed": "Total", "return_mean": mean, "return_std": std})
+        best = max(rows, key=lambda r: r["return_mean"])
+        table2.append({"run_name": name, "seed": best.get("seed"), "return_mean": best["return_mean"],
+                       "return_std": best["return_std"]})
+    return {"table1": table1, "table2": sorted(table2, key=lambda r: -r["return_mean"])}
 
 
 def build_run_agent(run_dir: Path) -> tuple[Any, Any, Any]:
@@ -76,12 +113,13 @@ def evaluate_best(run_dir: Path, episodes: int = 100) -> dict[str, Any]:
     best = torch.load(Path(run_dir) / "best.pt", map_location="cpu", weights_only=True)
     for name, module in agent.parts().items():
         module.load_state_dict(best["agent"][name])
-    result = evaluate(agent, eval_env, episodes, cfg.seed + 1, step=0)
+    result = evaluate(agent, eval_env, episodes, cfg.seed, step=0)  # the loops' evaluation seeds
     eval_env.close()
     result.pop("returns", None)
     return {
         "run_dir": str(run_dir),
         "run_name": cfg.run_name,
+        "seed": cfg.seed,
         "best_frame": best["frame"],
         "best_eval_during_training": best["return_mean"],
         "episodes": episodes,
@@ -109,6 +147,7 @@ def report(run_dirs: list[Path], episodes: int = 100) -> dict[str, Any]:
         )
     if episodes > 0:
         out["best_agents"] = best_agent_table([Path(d) for d in run_dirs], episodes)
+        out.update(study_tables(out["best_agents"]))
     return out
 
 
@@ -141,11 +180,19 @@ def markdown(result: dict[str, Any]) -> str:
                 f"{r['episodes']} | "
                 f"{r['return_mean']:.0f} ± {r['return_std']:.0f} |"
             )
-        lines += [
-            "",
-            "Study, Table 2 (CarRacing-v0, not interchangeable with v3): "
-            + ", ".join(f"{k} {v}" for k, v in STUDY_TABLE2.items()),
-        ]
+        tables = result if result.get("table1") else study_tables(result["best_agents"])
+        lines += ["", "Table 1 view: each seed's best agent over the episodes above, then the seeds' trials pooled "
+                  "(Total), beside the study's Total row (CarRacing-v0, 6 seeds; not interchangeable with v3)",
+                  "", "| run | seed | return (mean ± std) | study Total |", "|---|---|---|---|"]
+        for r in tables["table1"]:
+            study = STUDY_TABLE1_TOTAL.get(r["run_name"], "") if r["seed"] == "Total" else ""
+            score = f"{r['return_mean']:.0f} ± {r['return_std']:.0f}"
+            lines.append(f"| {r['run_name']} | {r['seed']} | {score} | {study} |")
+        lines += ["", "Table 2 view: the best seed's agent per run, beside the study's Table 2 (all its rows, the "
+                  "external baselines included)", "", "| agent | return (mean ± std) |", "|---|---|"]
+        lines += [f"| {r['run_name']} (visrep, seed {r['seed']}) | {r['return_mean']:.0f} ± {r['return_std']:.0f} |"
+                  for r in tables["table2"]]
+        lines += [f"| {name} (study) | {score} |" for name, score in STUDY_TABLE2.items()]
     return "\n".join(lines)
 
 
