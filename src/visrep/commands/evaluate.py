@@ -13,8 +13,8 @@ from visrep import checkpoint, rundir
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("options", nargs="*", help="episodes=N (default: the run's eval_episodes), seed=S, and "
-                        "env.KEY=V to evaluate in another env setting than training's (e.g. env.frame_skip=1: the decoupled "
-                        "study's InfoMax-Action-FS1 row)")
+                        "env.KEY=V to evaluate in another env setting than training's (e.g. env.frame_skip=1: "
+                        "the decoupled study's InfoMax-Action-FS1 row)")
     parser.add_argument("--video", action="store_true", help="save the first episode as eval_video.mp4")
     parser.add_argument("--checkpoint", type=Path, help="a specific checkpoint file (default: the latest)")
 
