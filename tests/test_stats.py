@@ -154,3 +154,24 @@ def test_a_sweeps_grid_points_of_one_method_stay_apart_in_the_statistics(tmp_pat
                       ("knn-shift/conv · l2", 1): 3.1, ("knn-shift/conv · l2", 2): 3.2}
     one = results.read_runs(runs[:2])  # one experiment only: the method is left as it was
     assert {r["method"] for r in one} == {"knn-shift/conv"}
+
+
+def test_imitation_rows_are_normalised_by_their_own_experts_return(tmp_path):
+    """The visual-imitation study scores imitators against the expert they imitate: a run's dataset.json
+    (the dataset card's expert_return_mean) travels into its rows and replaces the RL table's expert."""
+    import json
+
+    from visrep.analysis import results, stats
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text("seed: 1\nenv: {name: dmc, task: cartpole_swingup}\nagent: {name: knn}\n")
+    (run / "eval.csv").write_text("frame,return_mean\n0,100.0\n")
+    (run / "dataset.json").write_text(json.dumps({"meta": {"expert_return_mean": 421.9, "task": "cartpole_swingup"}}))
+    rows = results.run_rows(run)
+    assert rows[0]["expert_return"] == 421.9
+    scales = {"cartpole_swingup": {"random": 21.9, "expert": 848.0}}
+    table = stats.score_table(rows, scales)
+    assert abs(table[rows[0]["method"]]["cartpole_swingup"][1] - (100 - 21.9) / (421.9 - 21.9)) < 1e-12
+    rl = [dict(rows[0], expert_return=None)]  # an RL run of the task: the published scale
+    assert abs(stats.score_table(rl, scales)[rows[0]["method"]]["cartpole_swingup"][1] - (100 - 21.9) / 826.1) < 1e-12

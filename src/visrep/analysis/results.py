@@ -69,13 +69,26 @@ def run_rows(run_dir: Path, metric: str = "return_mean") -> list[dict[str, Any]]
     hours = hours_at(run_dir, frames)
     method, task, seed = method_name(cfg), task_name(cfg), int(cfg.get("seed", 0))
     experiment = experiment_name(Path(run_dir))  # the curves' grouping: run_name, else the run's folder
+    expert = expert_return(Path(run_dir))  # imitation runs: their own expert's return normalises them
     rows = []
     for row, hour in zip(evals, hours):
         extras = {k: _number(v) for k, v in row.items() if k not in _EVAL_CORE and k != metric}
         rows.append({"method": method, "task": task, "seed": seed, "frame": int(float(row["frame"])),
                      "hour": float(hour), "return": float(row[metric]), **extras, "source": str(run_dir),
-                     "experiment": experiment})
+                     "experiment": experiment, **({"expert_return": expert} if expert is not None else {})})
     return rows
+
+
+def expert_return(run_dir: Path) -> float | None:
+    """The mean return of the demonstrations an imitation run learned from (its ``dataset.json``, written
+    from the dataset's card), or None for other runs."""
+    import json
+
+    path = Path(run_dir) / "dataset.json"
+    if not path.is_file():
+        return None
+    value = (json.loads(path.read_text()).get("meta") or {}).get("expert_return_mean")
+    return float(value) if isinstance(value, (int, float)) else None
 
 
 def read_runs(runs: list[Path], metric: str = "return_mean") -> list[dict[str, Any]]:

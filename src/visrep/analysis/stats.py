@@ -3,7 +3,10 @@
 IQM, mean, median and optimality gap of final scores with stratified bootstrap CIs, sample-efficiency
 curves (IQM over frames), performance profiles and the probability of improvement between two methods.
 Scores are normalised, ``(return - random) / (expert - random)``, for tasks with a published scale in
-``scales.yaml``; other tasks stay in raw returns and every output says which. Input: rows of the result
+``scales.yaml``; an imitation run's rows carry its own expert's return (``expert_return``, from the dataset
+card: the visual-imitation study scores imitators against the expert they imitate), which replaces the RL
+table's expert, with the scale's random return (0 where the task has none); other tasks stay in raw
+returns and every output says which. Input: rows of the result
 schema (``analysis/results.py``). rliable ignores ``random_state`` in its bootstrap: NumPy's global RNG is
 seeded before each estimate, so a report is reproducible.
 """
@@ -35,9 +38,13 @@ def load_scales(path: Path | None = None) -> dict[str, dict[str, float]]:
     return (yaml.safe_load(path.read_text()) or {}).get("tasks", {})
 
 
-def normalise(value: float, task: str, scales: dict[str, dict[str, float]]) -> float:
-    """``(value - random) / (expert - random)`` where ``task`` has a scale, else ``value``."""
-    scale = scales.get(task)
+def normalise(value: float, task: str, scales: dict[str, dict[str, float]], expert: float | None = None) -> float:
+    """``(value - random) / (expert - random)`` where ``task`` has a scale or ``expert`` (the run's own
+    expert return) is given, else ``value``."""
+    scale = scales.get(task) or {}
+    if expert is not None:
+        random = float(scale.get("random", 0.0))
+        return (value - random) / (expert - random)
     if not scale:
         return value
     return (value - scale["random"]) / (scale["expert"] - scale["random"])
@@ -51,7 +58,7 @@ def score_table(rows: list[dict[str, Any]], scales: dict, frame: int | None = No
             continue
         seeds = table[row["method"]][row["task"]]
         if row["seed"] not in seeds or row["frame"] >= seeds[row["seed"]][0]:
-            seeds[row["seed"]] = (row["frame"], normalise(row["return"], row["task"], scales))
+            seeds[row["seed"]] = (row["frame"], normalise(row["return"], row["task"], scales, row.get("expert_return")))
     return {m: {t: {s: v for s, (_, v) in seeds.items()} for t, seeds in tasks.items()} for m, tasks in table.items()}
 
 
@@ -137,7 +144,8 @@ def compute(rows: list[dict[str, Any]], scales: dict | None = None, reps: int = 
     """Every statistic for ``visrep report --stats``."""
     scales = load_scales() if scales is None else scales
     scores, tasks = score_matrices(rows, scales)
-    return {"tasks": tasks, "normalised": [t for t in tasks if t in scales], "scores": scores,
+    by_expert = {row["task"] for row in rows if row.get("expert_return") is not None}
+    return {"tasks": tasks, "normalised": [t for t in tasks if t in scales or t in by_expert], "scores": scores,
             "aggregates": aggregates(scores, reps, seed),
             "efficiency": efficiency_curves(rows, scales, reps // 4, seed),
             "profiles": performance_profiles(scores, reps=reps // 4, seed=seed),
