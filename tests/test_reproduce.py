@@ -91,12 +91,18 @@ def test_imitation_table1_quick_plan_passes_auto_precision_to_bc_only():
     by_preset = {}
     for trial in trials:
         by_preset.setdefault(trial["preset"], []).append(trial)
-    assert len(by_preset["imitation/cartpole_swingup-knn-quick"]) == 2 * 2 * 3 * 3  # metric x weighting x 3 SSL x seeds
-    assert len(by_preset["imitation/cartpole_swingup-bc-quick"]) == 3 * 3
-    assert all("precision=auto" in t["overrides"] for t in by_preset["imitation/cartpole_swingup-abc-crop-quick"])
-    (expert,) = by_preset["imitation/cartpole_swingup-expert-quick"]
-    # the state expert's compiled update refuses bf16 (which auto may choose)
-    assert not any(o.startswith("precision=") for o in expert["overrides"])
+    for task in ("cartpole_swingup", "walker_walk", "reacher_easy"):  # all three of the study's columns
+        assert len(by_preset[f"imitation/{task}-knn-quick"]) == 2 * 2 * 3 * 3  # metric x weighting x 3 SSL x seeds
+        assert len(by_preset[f"imitation/{task}-bc-quick"]) == 3 * 3
+        assert all("precision=auto" in t["overrides"] for t in by_preset[f"imitation/{task}-abc-crop-quick"])
+        (expert,) = by_preset[f"imitation/{task}-expert-quick"]
+        # the state expert's compiled update refuses bf16 (which auto may choose)
+        assert not any(o.startswith("precision=") for o in expert["overrides"])
+    walker_bc = by_preset["imitation/walker_walk-bc-quick"][0]["overrides"]  # a task reads its own stages
+    assert any(o.startswith("imitate.dataset=") and "expert-walker_walk" in o for o in walker_bc), walker_bc
+    _, single = reproduce.plan("imitation/table1-reacher_easy", "quick")
+    # its trials are the one task's (pretraining runs are no sweep trials)
+    assert {t["preset"].split("/")[1].split("-")[0] for t in single} == {"reacher_easy"}
 
 
 def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeypatch, capsys):

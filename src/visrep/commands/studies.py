@@ -24,24 +24,35 @@ def stage(name: str, kind: str, presets: list[str], overrides: tuple[str, ...] |
     return {"name": name, "kind": kind, "presets": list(presets), "overrides": list(overrides), "seeds": seeds}
 
 
-def imitation_table1(quick: bool) -> dict:
-    """The visual-imitation study's Table 1 on cartpole_swingup: expert demos, three SSL encoders on them,
-    then kNN (4 actors) and BC on each encoder, and ABC (crop, translate) end to end; 3 seeds."""
+IMITATION_TASKS = ("cartpole_swingup", "walker_walk", "reacher_easy")  # the study's Table 1 columns
+
+
+def imitation_table1(quick: bool, tasks: tuple[str, ...] = IMITATION_TASKS) -> dict:
+    """The visual-imitation study's Table 1, one column per task: expert demos, three SSL encoders on them,
+    then kNN (4 actors) and BC on each encoder, and ABC (crop, translate) end to end; 3 seeds. Each task's
+    stages are named ``<stage>-<task>`` and read only that task's expert and encoders."""
     q = "-quick" if quick else ""
     # BC / ABC honour bf16 + channels_last, the setting their quick presets were run at (docs/results.md);
     # kNN trains nothing, and the state expert's compiled SAC update refuses precision=bf16
     fast = ["precision=auto", "channels_last=true"] if quick else []
-    demos = "imitate.dataset={expert}"
-    task = "imitation/cartpole_swingup"
-    return {"stages": [
-        stage("expert", "expert", [f"{task}-expert{q}"]),
-        stage("pretrain", "pretrain", [f"imitation/pretrain-{o}-cartpole_swingup{q}" for o in _SSL],
-              ["pretrain.dataset={expert}"]),
-        stage("knn", "sweep", [f"{task}-knn{q}"], [demos, "encoder.checkpoint={pretrain}", "agent.metric=l1,l2",
-                                                   "agent.weighting=soft,hard"], seeds="1-3"),
-        stage("bc", "sweep", [f"{task}-bc{q}"], [demos, "encoder.checkpoint={pretrain}", *fast], seeds="1-3"),
-        stage("abc", "sweep", [f"{task}-abc-crop{q}", f"{task}-abc-translate{q}"], [demos, *fast], seeds="1-3"),
-    ], "report_from": ["pretrain", "knn", "bc", "abc"]}
+    stages, report = [], []
+    for name in tasks:
+        task, t = f"imitation/{name}", f"-{name}"
+        demos = f"imitate.dataset={{expert{t}}}"
+        stages += [
+            stage(f"expert{t}", "expert", [f"{task}-expert{q}"]),
+            stage(f"pretrain{t}", "pretrain", [f"imitation/pretrain-{o}-{name}{q}" for o in _SSL],
+                  [f"pretrain.dataset={{expert{t}}}"]),
+            stage(f"knn{t}", "sweep", [f"{task}-knn{q}"], [demos, f"encoder.checkpoint={{pretrain{t}}}",
+                                                          "agent.metric=l1,l2", "agent.weighting=soft,hard"],
+                  seeds="1-3"),
+            stage(f"bc{t}", "sweep", [f"{task}-bc{q}"], [demos, f"encoder.checkpoint={{pretrain{t}}}", *fast],
+                  seeds="1-3"),
+            stage(f"abc{t}", "sweep", [f"{task}-abc-crop{q}", f"{task}-abc-translate{q}"], [demos, *fast],
+                  seeds="1-3"),
+        ]
+        report += [f"pretrain{t}", f"knn{t}", f"bc{t}", f"abc{t}"]
+    return {"stages": stages, "report_from": report}
 
 
 def carracing_table(quick: bool) -> dict:
@@ -216,12 +227,18 @@ STUDIES: dict[str, dict] = {
                   "seeds": "1-5", "overrides": []},
     },
     "imitation/table1": {
-        "about": "visual-imitation study Table 1 on cartpole_swingup: expert, BYOL / SimCLR / VICReg pretraining, "
-                 "kNN and BC on each encoder, ABC crop / translate",
+        "about": "visual-imitation study Table 1, all three tasks (cartpole_swingup, walker_walk, reacher_easy): "
+                 "expert, BYOL / SimCLR / VICReg pretraining, kNN and BC on each encoder, ABC crop / translate",
         "report": ["--imitation-table"],
         "quick": imitation_table1(quick=True),
         "paper": imitation_table1(quick=False),
     },
+    **{f"imitation/table1-{name}": {
+        "about": f"visual-imitation study Table 1, the {name} column alone",
+        "report": ["--imitation-table"],
+        "quick": imitation_table1(quick=True, tasks=(name,)),
+        "paper": imitation_table1(quick=False, tasks=(name,)),
+    } for name in IMITATION_TASKS},
     "carracing/table": {
         "about": "decoupling study's CarRacing table: random-policy frames, VAE / VAE-Frameskip / InfoMax / "
                  "InfoMax-Action pretraining, PPO on raw pixels, a random CNN and each frozen encoder",
