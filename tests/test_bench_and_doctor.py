@@ -84,3 +84,18 @@ def test_a_failed_native_build_shows_its_compiler_output_in_doctor(monkeypatch, 
     finally:
         native.library.cache_clear()
         native.amx_conv_available.cache_clear()
+
+
+def test_bench_heavy_times_a_preset_path_on_its_probed_setting_beside_plain_fp32():
+    """``visrep bench heavy``: the quarter-width ResNet-18 SAC update of its quick preset, built from the
+    preset without an env, timed on the setting a run would pick and on plain fp32, with GFLOP/s and its
+    share of the matmul peak (best and median of the rounds timed between)."""
+    from visrep.bench.heavy import run
+
+    result = run(repeats=1, rounds=1, only=("sac_resnet18_quarter",))
+    row = result["paths"]["sac_resnet18_quarter"]
+    assert row["preset"] == "aic/cartpole_swingup-sac-resnet18-quick" and row["gflop_per_step"] > 0.1
+    assert row["steps_per_s_probed"] > 0 and row["steps_per_s_plain_fp32"] > 0
+    dtype = row["dtype_probed"]
+    assert 0 < row[f"fraction_of_{dtype}_peak_probed"] <= row[f"fraction_of_{dtype}_median_peak_probed"]
+    assert result["matmul_peak_gflops_fp32_best"] >= result["matmul_peak_gflops_fp32_median"] > 0

@@ -10,7 +10,7 @@ from visrep import registry
 BENCHES = {"throughput": "visrep.bench.throughput:run", "ppo": "visrep.bench.ppo:run", "knn": "visrep.bench.knn:run",
            "ssl": "visrep.bench.ssl:run", "aic": "visrep.bench.aic:run",
            "vizdoom": "visrep.bench.vizdoom:run", "sac-state": "visrep.bench.sac_state:run",
-           "svea": "visrep.bench.svea:run"}
+           "svea": "visrep.bench.svea:run", "heavy": "visrep.bench.heavy:run"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sb3-flush-denormal", action="store_true",
                         help="sac-state: also time stable-baselines3 with denormals flushed (separates that gain)")
     parser.add_argument("--no-sb3", action="store_true", help="ppo: skip stable-baselines3")
+    parser.add_argument("--paper", action="store_true", help="heavy: add the full-width paper-scale paths (minutes)")
+    parser.add_argument("--only", default="", help="heavy: comma-separated path labels to time")
+    parser.add_argument("--rounds", type=int, default=3, help="heavy: timed rounds per path and setting")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -44,6 +47,9 @@ def main(args: argparse.Namespace) -> int:
         result = registry.resolve(BENCHES["svea"])(args.batch_size, args.repeats)
     elif args.which == "vizdoom":  # env steps/s with / without render, DQN ResNet-18 update bf16+CL vs fp32
         result = registry.resolve(BENCHES["vizdoom"])(args.batch_size, args.repeats, args.steps or 512)
+    elif args.which == "heavy":  # quarter-width ResNet-18 SAC / AIC / DQN / BYOL at their presets' settings
+        only = tuple(x for x in args.only.split(",") if x)
+        result = registry.resolve(BENCHES["heavy"])(min(args.repeats, 5), args.rounds, args.paper, only)
     elif args.which == "sac-state":  # visrep vs stable-baselines3 state SAC, whole loops: minutes
         result = registry.resolve(BENCHES["sac-state"])(args.steps or 6000, args.seed_steps, args.threads,
                                                         not args.no_sb3, not args.no_modules,
