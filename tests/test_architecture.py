@@ -14,7 +14,7 @@ RULES = {  # docs/ARCHITECTURE.md's "must not import" column
     "envs": ("torch", "visrep.agents", "visrep.objectives"),
     "encoders": ("visrep.envs", "visrep.agents", "visrep.objectives", "visrep.log"),
     "augment.py": ("visrep.envs", "visrep.agents", "visrep.objectives", "visrep.log", "visrep.accel"),
-    "views.py": ("visrep.agents", "visrep.envs"),
+    "views.py": ("visrep.agents", "visrep.envs", "visrep.augment"),  # augment imports views, not back
     "ops.py": ("visrep.agents", "visrep.envs"),
     "optim.py": ("visrep.agents", "visrep.envs"),
     "oscillation.py": ("visrep.agents", "visrep.analysis", "visrep.train"),

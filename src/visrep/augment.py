@@ -9,8 +9,6 @@ table agents use.
 
 from __future__ import annotations
 
-import functools
-import inspect
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -20,8 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from visrep.config import ConfigError, close_match_hint
-from visrep.views import color_jitter, gaussian_blur, grayscale, horizontal_flip, inception_crop, solarize
+from visrep.config import ConfigError
+from visrep.views import bound, color_jitter, gaussian_blur, grayscale, horizontal_flip, inception_crop, solarize
 
 
 # ---------------------------------------------------------------- randomness helpers
@@ -311,18 +309,7 @@ def get(name: str, **kwargs) -> Callable[[Tensor], Tensor]:
 
     Unknown names and bad or missing keyword arguments raise ``ConfigError`` at once.
     """
-    if name not in AUGMENTATIONS:
-        hint = close_match_hint(name, AUGMENTATIONS)
-        valid = ", ".join(AUGMENTATIONS)
-        raise ConfigError(f"unknown augmentation '{name}'{hint}; choose one of: {valid}")
-    fn = AUGMENTATIONS[name]
-    signature = inspect.signature(fn)
-    try:
-        signature.bind(None, **kwargs)
-    except TypeError as err:
-        params = ", ".join(p for p in signature.parameters if p != "x")
-        raise ConfigError(f"augmentation '{name}': {err}; its parameters: {params}") from None
-    return functools.partial(fn, **kwargs) if kwargs else fn
+    return bound(name, AUGMENTATIONS, kwargs)
 
 
 def build(name: str, pad: int = 4, channels_last: bool = False, dtype: torch.dtype | None = None,

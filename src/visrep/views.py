@@ -226,14 +226,14 @@ class ViewPipeline:
     ``ViewPipeline([ViewStep("inception_crop", options={"size": 64}), ViewStep("flip", 0.5)])(x, g)``.
     """
 
-    def __init__(self, steps: Sequence[ViewStep]):
-        from visrep import augment  # augment's name table references this module: import when built
-
+    def __init__(self, steps: Sequence[ViewStep], lookup=None):
+        """``lookup(name, **options)`` builds a step's function: this module's ``get`` (its view functions)
+        unless given, e.g. ``augment.get`` for a pipeline that also names the RL augmentations."""
         self.steps = tuple(steps)
         for step in self.steps:
             if not 0.0 <= step.p <= 1.0:
                 raise ConfigError(f"view step '{step.name}': p={step.p} must be in [0, 1]")
-        self.fns = [augment.get(step.name, **dict(step.options)) for step in self.steps]
+        self.fns = [(lookup or get)(step.name, **dict(step.options)) for step in self.steps]
 
     def __call__(self, x: Tensor, generator: torch.Generator | None = None) -> Tensor:
         for step, fn in zip(self.steps, self.fns):
@@ -316,3 +316,38 @@ def check_encoder_accepts(encoder: torch.nn.Module, view_shape: Sequence[int]) -
             f"view's shape (ViewPipeline.output_shape) or crop to the size it was built for") from None
     finally:
         encoder.train(training)
+
+
+def _none(x: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    return x
+
+
+# the view functions a ViewPipeline names (augment.AUGMENTATIONS lists them too, beside the RL ones)
+VIEW_FUNCTIONS = {"none": _none, "flip": horizontal_flip, "grayscale": grayscale, "color_jitter": color_jitter,
+                  "gaussian_blur": gaussian_blur, "solarize": solarize, "inception_crop": inception_crop}
+
+
+def bound(name: str, table: Mapping[str, Any], kwargs: Mapping[str, Any]):
+    """``table[name]`` with ``kwargs`` bound, checked at once: an unknown name or a bad or missing keyword
+    raises ``ConfigError`` naming the choices or the function's parameters (``augment.get`` uses it too)."""
+    import functools
+    import inspect
+
+    from visrep.errors import close_match_hint
+
+    if name not in table:
+        raise ConfigError(f"unknown augmentation '{name}'{close_match_hint(name, table)}; choose one of: "
+                          f"{', '.join(table)}")
+    fn = table[name]
+    signature = inspect.signature(fn)
+    try:
+        signature.bind(None, **kwargs)
+    except TypeError as err:
+        params = ", ".join(p for p in signature.parameters if p != "x")
+        raise ConfigError(f"augmentation '{name}': {err}; its parameters: {params}") from None
+    return functools.partial(fn, **kwargs) if kwargs else fn
+
+
+def get(name: str, **kwargs):
+    """The view function ``name`` with ``kwargs`` bound (``VIEW_FUNCTIONS``)."""
+    return bound(name, VIEW_FUNCTIONS, kwargs)
