@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import math
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,6 +134,7 @@ def test_bad_guard_keys_are_one_line_errors_naming_the_key(override):
 # ---------------------------------------------------------------- a run that diverges, one that does not
 @dataclass(frozen=True)
 class ToyDivergentConfig:
+    value_keys: typing.ClassVar[tuple[str, str]] = ("critic/q", "critic/loss")  # the guard reads these; no table
     name: str = "toy_divergent"
     batch_size: int = 16
     growth: float = 1.05  # critic/q multiplies by this every update
@@ -203,7 +205,6 @@ TOY_RUN = ["env.name=constant_reward", "encoder.name=identity", "agent.name=toy_
 def toy_rows(registry_rows, monkeypatch):
     registry.register("agent", "toy_divergent", ToyDivergentConfig, make_toy_divergent)
     registry.register("env", "constant_reward", ConstantRewardConfig, make_constant_reward)
-    monkeypatch.setitem(divergence.VALUE_KEYS, "toy_divergent", ("critic/q", "critic/loss"))
 
 
 def test_a_run_whose_q_grows_geometrically_warns_once_naming_the_frame_and_the_bound(tmp_path, toy_rows, capsys):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -31,6 +32,8 @@ from visrep.utils import autocast
 class AICConfig:
     """SAC heads and rates as ``SACConfig``; tau 0.05 and Adam everywhere (AIC Sec. 4); the representation
     part's keys (``aic_representation.KEYS``) with the paper's readings as defaults (docs/methods/aic.md)."""
+    # where update() reports its batch-mean Q and critic loss: the divergence guard reads them (train/divergence.py)
+    value_keys: ClassVar[tuple[str, str]] = ("critic/q", "critic/loss")
 
     name: str = "aic"
     batch_size: int = 128

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -41,6 +42,8 @@ DQN_KEYS = ("batch_size", "hidden_dim", "hidden_depth", "lr", "huber_delta", "do
 class AICDQNConfig:
     """DQN's Q head, target and epsilon schedule (``DQNConfig``'s keys and defaults) with AIC's
     representation keys (``AICConfig``'s); ``adaptor_lr`` is beta's rate under the TD loss."""
+    # where update() reports its batch-mean Q and critic loss: the divergence guard reads them (train/divergence.py)
+    value_keys: ClassVar[tuple[str, str]] = ("critic/q", "critic/loss")
 
     name: str = "aic_dqn"
     batch_size: int = 32

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -40,6 +41,8 @@ from visrep.utils import autocast
 class DQNConfig:
     """Defaults: Nature DQN's (Huber delta 1, eps 1 -> 0.05, eval eps 0.05, hard target copies) at a
     smaller scale (lr 1e-4, target copy every 1,000 updates, batch 32, one 512-unit hidden layer)."""
+    # where update() reports its batch-mean Q and critic loss: the divergence guard reads them (train/divergence.py)
+    value_keys: ClassVar[tuple[str, str]] = ("critic/q", "critic/loss")
 
     name: str = "dqn"
     batch_size: int = 32

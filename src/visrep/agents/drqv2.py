@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -30,6 +31,8 @@ from visrep.utils import autocast
 @dataclass(frozen=True)
 class DrQv2Config:
     """Defaults: DrQ-v2's easy/medium task settings (lr 1e-4, batch 256, tau 0.01, clip 0.3)."""
+    # where update() reports its batch-mean Q and critic loss: the divergence guard reads them (train/divergence.py)
+    value_keys: ClassVar[tuple[str, str]] = ("critic/q", "critic/loss")
 
     name: str = "drqv2"
     batch_size: int = 256

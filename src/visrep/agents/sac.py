@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import functools
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -40,6 +41,8 @@ from visrep.utils import autocast
 @dataclass(frozen=True)
 class SACConfig:
     """Defaults: the task-adaptation study's appendix table (pixel SAC / SAC+AE)."""
+    # where update() reports its batch-mean Q and critic loss: the divergence guard reads them (train/divergence.py)
+    value_keys: ClassVar[tuple[str, str]] = ("critic/q", "critic/loss")
 
     name: str = "sac"
     batch_size: int = 128

@@ -22,18 +22,6 @@ import sys
 from collections import deque
 from typing import Any
 
-# Where each value-based agent reports its batch-mean Q and its critic loss (``update()``'s metrics:
-# agents/sac.py (SAC, DrQ, RAD, SVEA by options), drqv2.py, dqn.py (DQN, double-Q, n-step), aic.py, aic_dqn.py).
-# An agent not listed here (PPO, BC, kNN) has no Q to bound: the guard is off for it. A new value-based
-# agent adds its row here.
-VALUE_KEYS: dict[str, tuple[str, str]] = {
-    "sac": ("critic/q", "critic/loss"),
-    "drqv2": ("critic/q", "critic/loss"),
-    "dqn": ("critic/q", "critic/loss"),
-    "aic": ("critic/q", "critic/loss"),
-    "aic_dqn": ("critic/q", "critic/loss"),
-}
-
 LIKELY_CAUSES = ("critic / encoder tau too high (targets chase the online nets)", "learning rates too high",
                  "batch too small", "reward scale (rewards larger than r_max assumes)",
                  "action repeat (r_max per agent step counts it)")
@@ -57,7 +45,7 @@ class DivergenceGuard:
     """Keeps the bound ratio and the windowed critic-loss trend of one run; see the module docstring.
 
     Args:
-        q_key, loss_key: the agent's metric keys (a ``VALUE_KEYS`` row).
+        q_key, loss_key: the agent's metric keys (its config class's ``value_keys``).
         gamma: the per-step discount (``replay.gamma``).
         r_max: the reward bound per agent step; 0: the largest |reward| fed to ``observe_reward``.
         window: rows per half of the loss trend (``divergence_window``).
@@ -76,12 +64,15 @@ class DivergenceGuard:
 
     @classmethod
     def from_config(cls, cfg: Any, action_repeat: int) -> DivergenceGuard | None:
-        """The run's guard, or None (``divergence_guard=false`` or an agent with no Q in ``VALUE_KEYS``).
+        """The run's guard, or None (``divergence_guard=false``, or an agent whose config class declares no
+        ``value_keys``: PPO, BC, kNN have no Q to bound). A value-based agent declares on its config class
+        where ``update()`` reports its batch-mean Q and critic loss, ``value_keys = ("critic/q", "critic/loss")``;
+        no table elsewhere lists it.
 
         r_max: ``divergence_r_max`` when set; else ``action_repeat`` for dmc (rewards in [0, 1] per env
         frame); else the largest |reward| the loop has seen so far.
         """
-        keys = VALUE_KEYS.get(cfg.agent.name)
+        keys = getattr(type(cfg.agent), "value_keys", None)
         if not cfg.divergence_guard or keys is None:
             return None
         r_max = cfg.divergence_r_max or (float(action_repeat) if cfg.env.name == "dmc" else 0.0)
