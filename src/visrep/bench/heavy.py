@@ -132,10 +132,15 @@ def _rate(step: Callable[[int], object], repeats: int, rounds: int, between=None
     return best
 
 
-def run(repeats: int = 2, rounds: int = 3, paper: bool = False, only: tuple[str, ...] = ()) -> dict:
+def run(repeats: int = 2, rounds: int = 3, paper: bool = False, only: tuple[str, ...] = (), threads: int = 1) -> dict:
+    """Every path of ``QUICK`` (and ``PAPER``), or those named in ``only``, on ``threads`` torch threads (one
+    by default, as sweep trials run: two threads beside another job oversubscribe a 2-core machine)."""
     from visrep import config
     from visrep.bench.throughput import MatmulPeak
     from visrep.utils import resolve_precision
+
+    if threads > 0:
+        torch.set_num_threads(threads)
 
     paths = [p for p in (*QUICK, *(PAPER if paper else ())) if not only or p[0] in only]
     peaks = {"fp32": MatmulPeak(torch.float32), "bf16": MatmulPeak(torch.bfloat16)}

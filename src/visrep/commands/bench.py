@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=None,
                         help="ppo / vizdoom: agent steps per measure (512); sac-state: env steps per contender (6000)")
     parser.add_argument("--seed-steps", type=int, default=1000, help="sac-state: random steps before the updates")
-    parser.add_argument("--threads", type=int, default=1, help="sac-state: torch threads of every contender")
+    parser.add_argument("--threads", type=int, default=1, help="sac-state, heavy: torch threads of every contender "
+                        "(heavy: 0 keeps torch's default)")
     parser.add_argument("--no-modules", action="store_true", help="sac-state: skip visrep's module-path baseline")
     parser.add_argument("--preset", default="dmc/cartpole_swingup-state-sac",
                         help="sac-state: the state-SAC preset timed (1,000-step episodes, action repeat 1)")
@@ -49,7 +50,8 @@ def main(args: argparse.Namespace) -> int:
         result = registry.resolve(BENCHES["vizdoom"])(args.batch_size, args.repeats, args.steps or 512)
     elif args.which == "heavy":  # quarter-width ResNet-18 SAC / AIC / DQN / BYOL at their presets' settings
         only = tuple(x for x in args.only.split(",") if x)
-        result = registry.resolve(BENCHES["heavy"])(min(args.repeats, 5), args.rounds, args.paper, only)
+        result = registry.resolve(BENCHES["heavy"])(min(args.repeats, 5), args.rounds, args.paper, only,
+                                                    threads=args.threads)
     elif args.which == "sac-state":  # visrep vs stable-baselines3 state SAC, whole loops: minutes
         result = registry.resolve(BENCHES["sac-state"])(args.steps or 6000, args.seed_steps, args.threads,
                                                         not args.no_sb3, not args.no_modules,
