@@ -93,27 +93,19 @@ class Policy:
 def load(run_dir: str | Path, checkpoint_file: str | Path | None = None, device: str | None = None) -> Policy:
     """The agent and config of ``run_dir`` from its newest good checkpoint (or ``checkpoint_file``), as
     ``visrep eval`` rebuilds it; weights-only load, a damaged newest checkpoint skipped with a warning."""
-    from visrep import checkpoint, rundir
-    from visrep.train.builders import build_agent, build_env
-    from visrep.utils import resolve_device
+    from visrep.train.builders import load_run
 
-    run_dir = Path(run_dir)
-    cfg = rundir.load_run_config(run_dir, [f"device={device}"] if device else [])
-    env = build_env(cfg, cfg.seed, evaluation=True)
-    try:
-        where = resolve_device(cfg.device)
-        agent = build_agent(cfg, env.observation_space, env.action_space, where)
-    finally:
-        env.close()
-    if checkpoint_file is not None:
-        path, state = Path(checkpoint_file), checkpoint.load(checkpoint_file, map_location=where)
-    else:
-        found = checkpoint.load_newest_good(run_dir, where, warn=lambda m: print(f"visrep.load: {m}", file=sys.stderr))
-        if found is None:
-            raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to load; train it first (visrep.train)")
-        path, state = found
-    agent.load_state_dict(state["agent"])
+    run = load_run(Path(run_dir), checkpoint_file, device or _run_device(run_dir),
+                   (f"device={device}",) if device else (), warn=lambda m: print(f"visrep.load: {m}", file=sys.stderr))
+    run.env.close()
+    cfg, path, state, agent = run.cfg, run.path, run.state, run.agent
     return Policy(agent, cfg, Path(path), int(state.get("counters", {}).get("step", 0)))
+
+
+def _run_device(run_dir: str | Path) -> str:
+    from visrep import rundir
+
+    return rundir.load_run_config(Path(run_dir), save=False).device
 
 
 def make_env(name: str = "quick", *overrides: str, seed: int = 0, evaluation: bool = False, **options: Any):

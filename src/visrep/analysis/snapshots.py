@@ -85,24 +85,6 @@ def run_episode(
     return frames, rewards
 
 
-def load_agent(run_dir: Path, device: str):
-    """(config, agent with the latest checkpoint's weights, checkpoint path) of a run dir."""
-    import torch
-
-    from visrep import checkpoint, rundir
-    from visrep.train.builders import build_agent, build_env
-
-    cfg = rundir.load_run_config(run_dir)
-    path = checkpoint.latest(run_dir)
-    if path is None:
-        raise FileNotFoundError(f"no checkpoint in {run_dir}/checkpoints")
-    env = build_env(cfg, cfg.seed)
-    agent = build_agent(cfg, env.observation_space, env.action_space, torch.device(device))
-    agent.load_state_dict(checkpoint.load(path, map_location=device)["agent"])
-    env.close()
-    return cfg, agent, path
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", type=Path, help="a visrep run dir with a checkpoint")
     parser.add_argument(
@@ -122,11 +104,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from visrep.train.builders import build_eval_env
+    from visrep.train.builders import load_run
     from visrep.train.evaluate import EPISODE_SALT, episode_seed
 
-    cfg, agent, path = load_agent(args.run_dir, args.device)
-    env = build_eval_env(cfg)  # the loops' eval env
+    run = load_run(args.run_dir, device=args.device)  # the loops' eval env, the newest good checkpoint
+    cfg, agent, path, env = run.cfg, run.agent, run.path, run.env
     repeat = int(env.get_wrapper_attr("action_repeat"))
     times = parse_times(args.times) if args.times else None
     if times is None:  # 8 evenly spaced over a 1,000-frame DMC episode

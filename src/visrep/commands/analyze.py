@@ -114,18 +114,10 @@ def analyze_run(run_dir: Path, out: Path, expert_episodes: int = 5, tsne: bool =
 
 def load_policy(run_dir: Path, cfg):
     """(agent with the newest loadable checkpoint, evaluation env, frame stack) of a run, on the CPU."""
-    import torch
+    from visrep.train.builders import load_run
 
-    from visrep import checkpoint
-    from visrep.train.builders import build_agent, build_eval_env
-
-    env = build_eval_env(cfg, cfg.seed)  # the loops' (and visrep eval's) evaluation env
-    agent = build_agent(cfg, env.observation_space, env.action_space, torch.device("cpu"))
-    found = checkpoint.load_newest_good(run_dir, "cpu", warn=lambda m: print(f"visrep analyze: {m}", file=sys.stderr))
-    if found is None:
-        raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to analyse; train it first")
-    agent.load_state_dict(found[1]["agent"])
-    return agent, env, int(env.get_wrapper_attr("frame_stack"))
+    run = load_run(run_dir, device="cpu", warn=lambda m: print(f"visrep analyze: {m}", file=sys.stderr))
+    return run.agent, run.env, int(run.env.get_wrapper_attr("frame_stack"))
 
 
 def play_episode(agent, env, seed: int) -> np.ndarray:

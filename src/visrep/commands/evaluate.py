@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from visrep import checkpoint, rundir
+from visrep import rundir
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,31 +20,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from visrep.train.builders import build_agent, build_eval_env
+    from visrep.train.builders import load_run
     from visrep.train.evaluate import evaluate
-    from visrep.utils import resolve_device
 
     env_overrides = [o for o in args.options if o.startswith("env.")]
     options = dict(_option(o) for o in args.options if not o.startswith("env."))
     cfg = rundir.load_run_config(args.run_dir, env_overrides, save=False)
     episodes = int(options.get("episodes", cfg.eval_episodes or 10))
     seed = int(options.get("seed", cfg.seed))
-    env = build_eval_env(cfg, seed)  # the loops' evaluation env and episode seeds: the run's last eval row again
-    device = resolve_device(cfg.device)
-    agent = build_agent(cfg, env.observation_space, env.action_space, device)
-    if args.checkpoint:
-        path, state = args.checkpoint, checkpoint.load(args.checkpoint, map_location=device)
-    else:
-        found = checkpoint.load_newest_good(args.run_dir, device,
-                                            warn=lambda message: print(f"visrep eval: {message}", file=sys.stderr))
-        if found is None:
-            raise checkpoint.CheckpointError(f"{args.run_dir} has no checkpoint to evaluate")
-        path, state = found
-    agent.load_state_dict(state["agent"])
+    # the loops' evaluation env and episode seeds: the run's last eval row again
+    run = load_run(args.run_dir, args.checkpoint, cfg.device, tuple(env_overrides), seed,
+                   warn=lambda message: print(f"visrep eval: {message}", file=sys.stderr))
     video = args.run_dir / "eval_video.mp4" if args.video else None
-    result = evaluate(agent, env, episodes, seed, step=state.get("counters", {}).get("step", 0),
-                      video_path=video)
-    result.update(checkpoint=str(path), episodes=episodes, frame=state.get("counters", {}).get("frame"),
+    try:
+        result = evaluate(run.agent, run.env, episodes, seed, step=run.state.get("counters", {}).get("step", 0),
+                          video_path=video)
+    finally:
+        run.env.close()
+    result.update(checkpoint=str(run.path), episodes=episodes, frame=run.state.get("counters", {}).get("frame"),
                   env_overrides=env_overrides)
     suffix = "".join(f"_{o.removeprefix('env.')}" for o in env_overrides).replace("/", "_")
     out = args.run_dir / f"eval_{episodes}ep{suffix}.json"

@@ -8,6 +8,7 @@ time (observation shape, action space) are passed on as arguments. Wiring only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -119,6 +120,47 @@ def build_parts(cfg: Config) -> Parts:
     agent = build_agent(cfg, env.observation_space, env.action_space, device)
     return Parts(env, eval_env, agent, device, int(env.get_wrapper_attr("action_repeat")),
                  int(env.get_wrapper_attr("frame_stack")))
+
+
+@dataclass
+class LoadedRun:
+    """A finished or running run rebuilt from its directory: its config, the agent with a checkpoint's
+    weights, the open evaluation env (the caller closes it), the checkpoint's path and state."""
+
+    cfg: Config
+    agent: Any
+    env: Any
+    path: Path
+    state: dict
+
+
+def load_run(run_dir: Path, checkpoint_file: Path | None = None, device: str | torch.device = "cpu",
+             overrides: tuple[str, ...] = (), seed: int | None = None, warn=None) -> LoadedRun:
+    """The one way to rebuild a run's parts from its directory (``visrep eval``, ``visrep.load``, the
+    analyses, the expert recorder): ``config.yaml`` with ``overrides`` (not saved back), the evaluation
+    env of run seed ``seed`` (default the run's, ``build_eval_env``), the agent built for its spaces and
+    loaded from ``checkpoint_file`` or the newest checkpoint that loads (a damaged newest one skipped with
+    one line through ``warn``)."""
+    from visrep import checkpoint, rundir
+    from visrep.utils import resolve_device
+
+    cfg = rundir.load_run_config(Path(run_dir), list(overrides), save=False)
+    where = resolve_device(str(device)) if isinstance(device, str) else device
+    env = build_eval_env(cfg, seed)
+    try:
+        agent = build_agent(cfg, env.observation_space, env.action_space, where)
+        if checkpoint_file is not None:
+            path, state = Path(checkpoint_file), checkpoint.load(checkpoint_file, map_location=where)
+        else:
+            found = checkpoint.load_newest_good(Path(run_dir), where, warn=warn)
+            if found is None:
+                raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to load; train it first")
+            path, state = found
+        agent.load_state_dict(state["agent"])
+    except BaseException:
+        env.close()
+        raise
+    return LoadedRun(cfg, agent, env, Path(path), state)
 
 
 def frame_shape(obs_shape: tuple, frame_stack: int) -> tuple:

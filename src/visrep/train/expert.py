@@ -20,20 +20,15 @@ from visrep.imitation.expert import (
 
 def load_expert(run_dir: Path, checkpoint_path: Path | None = None, device: Any = "cpu") -> tuple[Any, Any, Path, int]:
     """(config, agent with the checkpoint's weights, checkpoint path, frames trained) of an expert run dir."""
-    from visrep import checkpoint, rundir
-    from visrep.train.builders import build_agent, build_env
+    from visrep import checkpoint
+    from visrep.train.builders import load_run
 
-    cfg = rundir.load_run_config(Path(run_dir))
-    path = Path(checkpoint_path) if checkpoint_path else checkpoint.latest(Path(run_dir))
-    if path is None:
+    if checkpoint_path is None and not checkpoint.list_checkpoints(Path(run_dir)):
         raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to record from; train it first "
                                          "(visrep expert PRESET) or pass --checkpoint FILE")
-    env = build_env(cfg, cfg.seed)
-    agent = build_agent(cfg, env.observation_space, env.action_space, device)
-    env.close()
-    state = checkpoint.load(path, map_location=device)
-    agent.load_state_dict(state["agent"])
-    return cfg, agent, path, int(state.get("counters", {}).get("frame", -1))
+    run = load_run(Path(run_dir), checkpoint_path, device)
+    run.env.close()
+    return run.cfg, run.agent, run.path, int(run.state.get("counters", {}).get("frame", -1))
 
 
 def record_from_run(run_dir: Path, expert: ExpertConfig, checkpoint_path: Path | None = None) -> dict[str, Any]:
