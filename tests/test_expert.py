@@ -300,3 +300,16 @@ def test_dataset_benchmark_prints_bytes_per_frame_against_raw(saved, capsys):
     assert result["frames"] == 12 and result["raw_uint8_bytes_per_frame"] == 3 * 84 * 84
     assert result["bytes_per_frame_vs_raw"] == pytest.approx(card["bytes_per_frame_vs_raw"])
     assert result["raw_step_bytes"] == 3 * 84 * 84 + 4 * (4 + 2 + 1)
+
+
+def test_the_study_protocol_presets_act_every_env_step_and_the_quick_ones_at_the_planet_rate():
+    """The visual-imitation report's expert is SB3 SAC on state, one action per env step (1,000-step
+    episodes): the paper presets of expert and imitators run at action repeat 1; the CPU-scale -quick
+    presets keep the PlaNet rates (8 / 2 / 4) their recorded numbers ran at (docs/methods/imitation.md)."""
+    from visrep import config
+
+    for task, planet in {"cartpole_swingup": 8, "walker_walk": 2, "reacher_easy": 4}.items():
+        for kind in ("expert", "bc", "knn", "abc-crop", "abc-translate"):
+            assert config.load(f"imitation/{task}-{kind}").env.action_repeat == 1
+            assert config.load(f"imitation/{task}-{kind}-quick").env.action_repeat == planet
+    assert config.load("imitation/fake-expert-debug").env.action_repeat == 1  # the end-to-end chain's tests

@@ -5,7 +5,7 @@ description: >
   give encoder.checkpoint=runs/imitation-cartpole_swingup-pretrain-simclr/latest (or -vicreg), for an RL run's encoder its run dir
   (with that run's encoder options). docs/methods/imitation.md
 paradigm: imitation
-env: {name: dmc, task: cartpole_swingup, from_pixels: true, size: 84, frame_stack: 3, action_repeat: 8}
+env: {name: dmc, task: cartpole_swingup, from_pixels: true, size: 84, frame_stack: 3, action_repeat: 1}
 encoder: {name: resnet, depth: 18, feature_dim: 0, checkpoint: runs/imitation-cartpole_swingup-pretrain-byol/latest, freeze: true}
 agent: {name: bc, hidden: [1000, 2048], lr: 0.001, batch_size: 256}
 imitate: {dataset: runs/imitation-cartpole_swingup-expert}

@@ -1,6 +1,6 @@
-description: state-SAC expert on cartpole_swingup at the visual-imitation study's scale (1M env frames; study expert return 808), action repeat 8 as the pixel presets (PlaNet), then 50 recorded episodes of 84x84 RGB + states
+description: state-SAC expert on cartpole_swingup at the visual-imitation study's scale (1M env frames; study expert return 808), action repeat 1 as the study's Stable-Baselines3 expert (one action per env step; the -quick presets keep the PlaNet rate), then 50 recorded episodes of 84x84 RGB + states
 base: dmc/cartpole_swingup-state-sac
-env: {action_repeat: 8, size: 84}
+env: {action_repeat: 1, size: 84}
 frames: 1000000
 checkpoint_every_frames: 100000
 run_name: imitation-cartpole_swingup-expert

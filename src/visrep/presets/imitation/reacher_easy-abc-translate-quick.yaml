@@ -2,6 +2,7 @@ description: >
   CPU-scale imitation/reacher_easy-abc-translate: the SAC-AE / DrQ conv encoder (4 layers, 32 channels, 50-d head) instead of a ResNet-18,
   BC-MLP hidden 256, 256, batch 128, 3k gradient steps on the dataset of imitation/reacher_easy-expert-quick, 5 evaluation episodes.
 base: imitation/reacher_easy-abc-translate
+env: {action_repeat: 4}  # CPU scale at the PlaNet rate (the study's protocol, action repeat 1, is the paper preset)
 encoder: {name: conv, depth: 4, channels: 32, feature_dim: 50, freeze: false}
 agent: {hidden: [256, 256], batch_size: 128}
 imitate: {dataset: runs/imitation-reacher_easy-expert-quick}

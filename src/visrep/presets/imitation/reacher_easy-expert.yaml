@@ -1,6 +1,6 @@
-description: state-SAC expert on reacher_easy at the visual-imitation study's scale (1M env frames; study expert return 937), action repeat 4 as the pixel presets (PlaNet), then 50 recorded episodes of 84x84 RGB + states
+description: state-SAC expert on reacher_easy at the visual-imitation study's scale (1M env frames; study expert return 937), action repeat 1 as the study's Stable-Baselines3 expert (one action per env step; the -quick presets keep the PlaNet rate), then 50 recorded episodes of 84x84 RGB + states
 base: dmc/reacher_easy-state-sac
-env: {action_repeat: 4, size: 84}
+env: {action_repeat: 1, size: 84}
 frames: 1000000
 checkpoint_every_frames: 100000
 run_name: imitation-reacher_easy-expert
