@@ -165,3 +165,24 @@ def test_walker_divergence_ablations_change_one_thing_each_and_report_apart():
         assert all(items[k] != base.get(k) for k in changed if k in items), name
     assert len(names) == len(stages)  # one experiment per stage, never merged in the report
     assert stages["encoder-tau"]["overrides"][-1] == "agent.encoder_tau=0.01"
+
+
+def test_the_carracing_tuned_item_collects_along_a_raw_pixel_run_and_spaces_stacks_by_its_frame_skip():
+    """Sec. 5.2's setting (buffer 2000, frame skip 6) for every PPO arm; the pretraining frames come from the
+    checkpoints of a Raw-Pixel PPO run at that frame skip, and the pretraining stacks follow the dataset's
+    frame skip (spacing / offset 0) instead of a fixed 8."""
+    from visrep import config
+    from visrep.commands import studies
+
+    spec = studies.STUDIES["carracing/table-tuned"]["quick"]
+    names = [st["name"] for st in spec["stages"]]
+    assert names[:2] == ["ppo-collect", "collect"]
+    assert "collect.policy={ppo-collect}/seed1" in spec["stages"][1]["overrides"]
+    assert "keep_checkpoints=10" in spec["stages"][0]["overrides"]
+    for arm in ("raw", "random-cnn", "vae", "vae-frameskip", "infomax", "infomax-action"):
+        cfg = config.load(f"carracing/ppo-{arm}-tuned")
+        assert (cfg.env.frame_skip, cfg.agent.rollout_steps) == (6, 2000)
+    assert config.load("carracing/collect-ppo-tuned").env.frame_skip == 6
+    for objective in ("vae-frameskip", "infomax", "infomax-action"):
+        p = config.load(f"carracing/pretrain-{objective}-tuned").pretrain
+        assert p.spacing == 0 and p.offset == 0  # the dataset's frame skip: 6 here, 8 for Sec. 5.1's data

@@ -74,6 +74,32 @@ def carracing_table(quick: bool) -> dict:
             "report_from": ["ppo", *(f"ppo-{o}" for o in _CARRACING_PRETRAIN)]}
 
 
+def carracing_table_tuned(quick: bool) -> dict:
+    """The decoupling study's Tables 1-2 and Fig. 5 as it ran them (Sec. 5.2, the tuned setting: buffer
+    2000, frame skip 6): a Raw-Pixel PPO run whose checkpoints give the pretraining frames (Sec. 3: frames
+    "extracted during the training of a single PPO agent from the RawPixel baseline"), the four encoders
+    pretrained on them (stacks spaced by that run's frame skip), then PPO on raw pixels, a random CNN and
+    each frozen encoder over the seeds. Quick: the CPU budget of ``carracing_table`` and 3-epoch pretraining
+    (the ``-quick`` pretrain presets' scale) on the tuned presets."""
+    budget = (["frames=64000", "eval_every_frames=16000", "eval_episodes=2", "checkpoint_every_frames=0",
+               "env.no_progress_steps=20", "precision=auto"] if quick else [])
+    # the collection run keeps ten checkpoints spread over its budget ("1000 frames out of every 300 episodes")
+    spread = ["keep_checkpoints=10", f"checkpoint_every_frames={6400 if quick else 400000}"]
+    seeds = "1-2" if quick else "1-6"
+    stages = [stage("ppo-collect", "sweep", ["carracing/ppo-raw-tuned"],
+                    [*[b for b in budget if not b.startswith("checkpoint_every")], *spread], "1"),
+              stage("collect", "collect", ["carracing/collect-ppo-tuned"], ["collect.policy={ppo-collect}/seed1"])]
+    stages += [stage(f"pretrain-{o}", "pretrain", [f"carracing/pretrain-{o}-tuned"],
+                     ["pretrain.dataset={collect}", *(["precision=auto", "pretrain.epochs=3"] if quick else [])])
+               for o in _CARRACING_PRETRAIN]
+    stages.append(stage("ppo", "sweep", ["carracing/ppo-raw-tuned", "carracing/ppo-random-cnn-tuned"], budget, seeds))
+    stages += [stage(f"ppo-{o}", "sweep", [f"carracing/ppo-{o}-tuned"], [f"encoder.checkpoint={{pretrain-{o}}}",
+                                                                         *budget], seeds)
+               for o in _CARRACING_PRETRAIN]
+    return {"stages": stages, "report": ["--best-agent", "5" if quick else "100"],
+            "report_from": ["ppo", *(f"ppo-{o}" for o in _CARRACING_PRETRAIN)]}
+
+
 def transfer_walker(quick: bool) -> dict:
     """The task-adaptation study on walker with pixel SAC+AE: stand / walk / run from scratch, then walk and
     run initialised from stand, and run from walk (``init_from`` of the same seed)."""
@@ -245,6 +271,14 @@ STUDIES: dict[str, dict] = {
         "report": ["--best-agent", "100"],
         "quick": carracing_table(quick=True),
         "paper": carracing_table(quick=False),
+    },
+    "carracing/table-tuned": {
+        "about": "decoupling study's Tables 1-2 / Fig. 5 at its tuned setting (buffer 2000, frame skip 6): a "
+                 "Raw-Pixel PPO run, frames collected along it, the four encoders pretrained on them, then PPO "
+                 "on raw pixels, a random CNN and each frozen encoder",
+        "report": ["--best-agent", "100"],
+        "quick": carracing_table_tuned(quick=True),
+        "paper": carracing_table_tuned(quick=False),
     },
     "transfer/walker-sacae": {
         "about": "task-adaptation study on walker (pixel SAC+AE): stand / walk / run from scratch, walk and run "

@@ -16,5 +16,5 @@ pretrain:
   batch_size: 1024
   lr: 0.001
   stack: 4
-  spacing: 8
-  offset: 8
+  spacing: 0  # 0: the dataset's frame skip, i.e. the RL frame skip it was collected at (study Sec. 3)
+  offset: 0  # 0: one agent step of the dataset's frame skip
