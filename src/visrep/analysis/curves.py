@@ -82,6 +82,47 @@ def plot(groups: dict[str, dict], out: Path, title: str = "") -> None:
     plt.close(fig)
 
 
+def run_task(run_dir: Path) -> str:
+    """The env task of a run dir (``walker_walk``; the env's name for one-task envs)."""
+    import yaml
+
+    from visrep.analysis.results import task_name
+
+    return task_name(yaml.safe_load((Path(run_dir) / "config.yaml").read_text()) or {})
+
+
+def plot_grid(groups: dict[str, dict], tasks: dict[str, str], out: Path, title: str = "") -> None:
+    """One axes per task, each with the curves (mean ± std over seeds) of the experiments on that task:
+    the task-adaptation report's multi-panel figures. ``tasks``: experiment -> task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    order = list(dict.fromkeys(tasks[name] for name in groups))
+    cols = min(3, len(order))
+    rows = -(-len(order) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.4 * rows), dpi=120, squeeze=False)
+    for ax, task in zip(axes.flat, order):
+        for name, agg in groups.items():
+            if tasks[name] != task:
+                continue
+            ax.plot(agg["frames"], agg["mean"], label=f"{name} (n={agg['seeds']})")
+            ax.fill_between(agg["frames"], agg["mean"] - agg["std"], agg["mean"] + agg["std"], alpha=0.2)
+        ax.set_title(task)
+        ax.set_xlabel("environment frames")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(order):]:
+        ax.axis("off")
+    axes[0][0].set_ylabel("eval return (mean ± std)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
 def markdown_table(groups: dict[str, dict]) -> str:
     lines = ["| experiment | seeds | final frames | final return (mean ± std) |", "|---|---|---|---|"]
     for name, agg in groups.items():

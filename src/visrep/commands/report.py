@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also write one self-contained page DIR/index.html (curves, statistics, study tables)")
     parser.add_argument("--external", type=Path, action="append", default=[], metavar="FILE.csv",
                         help="a CSV in visrep's result schema (docs/methods/report.md) to plot beside the runs")
+    parser.add_argument("--grid", action="store_true",
+                        help="also grid.png: one axes per task, the experiments on that task in it (the "
+                             "task-adaptation study's multi-panel figures)")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples for --stats (default 2000)")
 
 
@@ -62,6 +65,12 @@ def main(args: argparse.Namespace) -> int:
         for path in args.external:
             groups.update({f"{name} ({path.stem})": agg for name, agg in curves(read_external(path)).items()})
     plot(groups, args.out / "curves.png", args.title)
+    if args.grid:
+        from visrep.analysis.curves import plot_grid, run_task
+
+        members = group_runs(runs)
+        tasks = {name: run_task(members[name][0]) if name in members else name for name in groups}
+        plot_grid(groups, tasks, args.out / "grid.png", args.title)
     table = markdown_table(groups)
     (args.out / "final_returns.md").write_text(table)
     if args.best_agent > 0:

@@ -100,18 +100,21 @@ def carracing_table_tuned(quick: bool) -> dict:
             "report_from": ["ppo", *(f"ppo-{o}" for o in _CARRACING_PRETRAIN)]}
 
 
-def transfer_walker(quick: bool) -> dict:
-    """The task-adaptation study on walker with pixel SAC+AE: stand / walk / run from scratch, then walk and
-    run initialised from stand, and run from walk (``init_from`` of the same seed)."""
+TRANSFER_METHODS = ("state-sac", "sacae", "svea")  # the report's three agents: SAC from states, SAC+AE, SVEA
+
+
+def transfer_grid(domain: str, method: str, quick: bool) -> dict:
+    """One grid of the task-adaptation report: ``method`` on ``domain`` stand / walk / run from scratch,
+    then walk and run initialised from stand, and run from walk (``init_from`` of the same seed)."""
     q = "-quick" if quick else ""
     seeds = "1-3" if quick else "1-5"
-    pre = "transfer/walker"
+    pre = f"transfer/{domain}"
 
     def scratch(task: str) -> dict:
-        return stage(task, "sweep", [f"{pre}_{task}-sacae{q}"], seeds=seeds)
+        return stage(task, "sweep", [f"{pre}_{task}-{method}{q}"], seeds=seeds)
 
     def adapted(task: str, source: str) -> dict:  # {seed} is init_from's own: the trial's seed
-        return stage(f"{task}-from-{source}", "sweep", [f"{pre}_{task}-sacae-from-{source}{q}"],
+        return stage(f"{task}-from-{source}", "sweep", [f"{pre}_{task}-{method}-from-{source}{q}"],
                      [f"init_from={{{source}}}/seed{{seed}}"], seeds)
 
     return {"stages": [scratch("stand"), scratch("walk"), scratch("run"), adapted("walk", "stand"),
@@ -280,11 +283,11 @@ STUDIES: dict[str, dict] = {
         "quick": carracing_table_tuned(quick=True),
         "paper": carracing_table_tuned(quick=False),
     },
-    "transfer/walker-sacae": {
-        "about": "task-adaptation study on walker (pixel SAC+AE): stand / walk / run from scratch, walk and run "
-                 "from stand, run from walk (init_from the same seed)",
-        "report": ["--stats"],
-        "quick": transfer_walker(quick=True),
-        "paper": transfer_walker(quick=False),
-    },
+    **{f"transfer/{domain}-{method}": {
+        "about": f"task-adaptation study, {domain} with {method}: stand / walk / run from scratch, walk and run "
+                 "from stand, run from walk (init_from the same seed); one axes per task (grid.png)",
+        "report": ["--stats", "--grid"],
+        "quick": transfer_grid(domain, method, quick=True),
+        "paper": transfer_grid(domain, method, quick=False),
+    } for domain in ("walker", "humanoid") for method in TRANSFER_METHODS},
 }
