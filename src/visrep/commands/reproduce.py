@@ -307,7 +307,8 @@ def main(args: argparse.Namespace) -> int:
             raise config.ConfigError(f"stage '{p['stage']['name']}' failed on an earlier run ({record['error']}); "
                                      f"fix the cause, then re-run with --retry-failed")
     stand_ins = {p["stage"]["name"]: [f"<output of stage {p['stage']['name']}>"] for p in planned}
-    listed = [argv for p in planned for argv in commands(p, resolve(p["stage"]["overrides"], stand_ins), args.workers)]
+    listed = [argv for p in planned for argv in commands(p, resolve(p["stage"]["overrides"], stand_ins), args.workers,
+                                                         args.retry_failed, getattr(args, "only", ""))]
     print(f"{args.item} ({args.scale}): {study['about']}", file=sys.stderr)
     print("\n".join([*(("will run: " if i == 0 else "then:     ") + "visrep " + " ".join(argv)
                        for i, argv in enumerate([*listed, report_argv])), "cost:",
