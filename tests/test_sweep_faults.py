@@ -326,6 +326,8 @@ def test_the_disk_estimate_bounds_the_replay_a_trial_keeps():
     assert need == 2 * (1500 + 1500 // 20 + 1) * (3 * 16 * 16 + 64) + 64 * 2**20  # 2 copies around a checkpoint
     small = sweep.expected_disk(config.load("debug", ["frames=100000", "replay.capacity=200"]).replace(keep_replays=1))
     assert small == 2 * 200 * (3 * 16 * 16 + 64) + 64 * 2**20  # the capacity caps it
+    doom = config.load("vizdoom/medikit-dqn-quick").replace(keep_replays=1)  # pixels without a from_pixels key
+    assert sweep.expected_disk(doom) > 2 * 10_000 * 3 * 84 * 84
     line = sweep_command.disk_line(Path("/"), [10**20], workers=1, keep_replay=False)
     assert "NOT ENOUGH" in line
 

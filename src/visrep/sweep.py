@@ -300,7 +300,7 @@ def expected_disk(cfg: Any) -> int:
     env = cfg.env
     repeat = max(1, int(getattr(env, "action_repeat", 0) or 1))
     slots = min(int(cfg.replay.capacity), cfg.frames // repeat + cfg.frames // max(1, repeat * 20) + 1)
-    if getattr(env, "from_pixels", False):
+    if getattr(env, "from_pixels", hasattr(env, "size")):  # VizDoom, CarRacing, highway: pixels, no such key
         size = int(getattr(env, "size", 84))
         frame = (1 if getattr(env, "grayscale", False) else 3) * size * size
     else:
