@@ -8,13 +8,12 @@ and the matmul peak is timed between the bf16 rounds, under the same load.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
 import torch
 
-from visrep.bench.common import pixel_batch
+from visrep.bench.common import pixel_batch, rate
 from visrep.bench.throughput import MatmulPeak, matmul_peak
 
 OBS_SHAPE = (9, 84, 84)
@@ -52,21 +51,6 @@ def _aic(precision: str, channels_last: bool, batch_size: int):
                     channels_last=channels_last)
 
 
-def _rate(step: Callable[[int], object], repeats: int, rounds: int, between=None) -> float:
-    """Calls per second of ``step(i)``: the best of ``rounds`` timings of ``repeats`` calls, after one
-    warm-up call; ``between()`` runs before each round."""
-    step(0)
-    best = 0.0
-    for _ in range(rounds):
-        if between is not None:
-            between()
-        start = time.perf_counter()
-        for i in range(repeats):
-            step(i)
-        best = max(best, repeats / (time.perf_counter() - start))
-    return best
-
-
 def _flops(step: Callable[[], object]) -> float:
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -95,16 +79,16 @@ def run(batch_size: int = 32, repeats: int = 3, rounds: int = 3) -> dict:
     for label, (precision, channels_last) in SETTINGS.items():
         between = peak if precision == "bf16" else None
         sac = _sac(precision, channels_last, batch_size)
-        result[f"sac_updates_per_s_{label}"] = _rate(lambda i, a=sac: a.update(batch, i), repeats, rounds, between)
+        result[f"sac_updates_per_s_{label}"] = rate(lambda i, a=sac: a.update(batch, i), repeats, rounds, between)
         aic = _aic(precision, channels_last, batch_size)
-        result[f"aic_representation_steps_per_s_{label}"] = _rate(
+        result[f"aic_representation_steps_per_s_{label}"] = rate(
             lambda i, a=aic: a.representation_update(batch, i), repeats, rounds, between)
         with torch.no_grad():  # nonzero adaptors: the pass as it runs after training starts
             for adaptor in aic.momentum.adaptors:
                 adaptor.weight.normal_(0, 0.01)
         obs = aic.inputs.shared(batch.obs)
-        online = _rate(_encoder_pass(aic, aic.encoder.eval(), obs), repeats, rounds)
-        momentum = _rate(_encoder_pass(aic, aic.momentum, obs), repeats, rounds)
+        online = rate(_encoder_pass(aic, aic.encoder.eval(), obs), repeats, rounds)
+        momentum = rate(_encoder_pass(aic, aic.momentum, obs), repeats, rounds)
         result[f"online_pass_ms_{label}"] = 1e3 / online
         result[f"momentum_adaptor_pass_ms_{label}"] = 1e3 / momentum
         result[f"momentum_adaptor_pass_cost_vs_online_{label}"] = online / momentum

@@ -15,3 +15,21 @@ def pixel_batch(batch_size: int, obs_shape: tuple, action_dim: int, seed: int = 
     return Batch(obs=obs[:-1], action=torch.rand(batch_size, action_dim, generator=g) * 2 - 1,
                  reward=torch.rand(batch_size, 1, generator=g), discount=torch.full((batch_size, 1), 0.99),
                  next_obs=obs[1:])
+
+
+def rate(step, repeats: int, rounds: int, between=None) -> float:
+    """Calls per second of ``step(i)``: the best of ``rounds`` timings of ``repeats`` calls, after one
+    warm-up call; ``between()`` runs before each round (a matmul-peak round under the same load)."""
+    import time
+
+    step(0)
+    best = 0.0
+    for _ in range(rounds):
+        if between is not None:
+            between()
+        start = time.perf_counter()
+        for i in range(repeats):
+            step(i)
+        best = max(best, repeats / (time.perf_counter() - start))
+    return best
+

@@ -17,7 +17,6 @@ median, since on a shared VM the rounds vary about 2×.
 from __future__ import annotations
 
 import statistics
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -119,23 +118,11 @@ def _flops(step: Callable[[int], object]) -> float:
     return float(counter.get_total_flops())
 
 
-def _rate(step: Callable[[int], object], repeats: int, rounds: int, between=None) -> float:
-    step(0)  # warm-up: kernels, allocator
-    best = 0.0
-    for _ in range(rounds):
-        if between is not None:
-            between()
-        start = time.perf_counter()
-        for i in range(repeats):
-            step(i)
-        best = max(best, repeats / (time.perf_counter() - start))
-    return best
-
-
 def run(repeats: int = 2, rounds: int = 3, paper: bool = False, only: tuple[str, ...] = (), threads: int = 1) -> dict:
     """Every path of ``QUICK`` (and ``PAPER``), or those named in ``only``, on ``threads`` torch threads (one
     by default, as sweep trials run: two threads beside another job oversubscribe a 2-core machine)."""
     from visrep import config
+    from visrep.bench import common
     from visrep.bench.throughput import MatmulPeak
     from visrep.utils import resolve_precision
 
@@ -156,7 +143,7 @@ def run(repeats: int = 2, rounds: int = 3, paper: bool = False, only: tuple[str,
                                "channels_last": bool(cfg.channels_last), "gflop_per_step": flops / 1e9}
         for name, (precision, channels_last) in settings.items():
             step, samples = make_step(cfg, kind, precision, channels_last)
-            rate = _rate(step, repeats, rounds, between=peaks[precision])
+            rate = common.rate(step, repeats, rounds, between=peaks[precision])
             row[f"steps_per_s_{name}"] = rate
             row[f"samples_per_s_{name}"] = rate * samples
             row[f"gflops_{name}"] = flops * rate / 1e9
