@@ -11,8 +11,6 @@ interleaved with the fast rounds so both see the same load on a shared machine.
 
 from __future__ import annotations
 
-import time
-
 import torch
 
 OBS_SHAPE = (9, 84, 84)
@@ -40,20 +38,14 @@ def _parts(objective: str, precision: str, channels_last: bool, batch_size: int)
 def step_speed(objective: str, precision: str, channels_last: bool, batch_size: int, repeats: int,
                rounds: int = 3, between=None) -> float:
     """Images/s: the best of ``rounds`` timings of ``repeats`` steps (``between()`` before each round)."""
+    from visrep.bench.common import rate
     from visrep.objectives.step import objective_step
 
     encoder, head, optimizers, batch = _parts(objective, precision, channels_last, batch_size)
-    torch.manual_seed(1)  # the same view draws for every mode
-    objective_step(head, encoder, batch, optimizers, precision=precision)  # warm-up: oneDNN kernels
-    best = 0.0
-    for _ in range(rounds):
-        if between is not None:
-            between()
-        start = time.perf_counter()
-        for _ in range(repeats):
-            objective_step(head, encoder, batch, optimizers, precision=precision)
-        best = max(best, batch_size * repeats / (time.perf_counter() - start))
-    return best
+    torch.manual_seed(1)  # the same view draws for every mode; rate's first call warms oneDNN's kernels up
+    steps = rate(lambda _: objective_step(head, encoder, batch, optimizers, precision=precision), repeats, rounds,
+                 between)
+    return batch_size * steps
 
 
 def step_flops(objective: str, batch_size: int) -> float:
