@@ -299,8 +299,9 @@ def test_the_joint_step_with_an_objective_is_the_shared_objective_step(monkeypat
 def test_drqv2_oscillation_indicator_reads_the_critics_encoder_gradient():
     # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's critic gradient
     from visrep.oscillation import last_conv_weight
-
+    from visrep.train.instruments import Oscillation
     agent = drqv2(oscillation_window=2)
+    Oscillation(2).attach(agent)  # as a run's instruments attach it (train/instruments.py)
     weight, grads = last_conv_weight(agent.encoder), []
     seen = weight.register_hook(lambda g: grads.append(g.detach().clone()))
     first = agent.update(pixel_batch(), step=10)

@@ -215,8 +215,9 @@ def test_oscillation_indicator_reads_the_online_encoders_representation_gradient
     # agent.oscillation_window=2: after two representation steps the indicator is
     # (|g1| + |g2|) / |g1 + g2| of f^o's last conv gradient (the TD steps in between do not count)
     from visrep.oscillation import last_conv_weight
-
+    from visrep.train.instruments import Oscillation
     agent, data = build(oscillation_window=2), batch()
+    Oscillation(2).attach(agent)  # as a run's instruments attach it (train/instruments.py)
     weight, grads = last_conv_weight(agent.encoder), []
     first = agent.representation_update(data, step=0)
     grads.append(weight.grad.detach().clone())

@@ -212,8 +212,9 @@ def test_oscillation_hook_reads_the_last_conv_weight_gradient():
 
 def test_sac_reports_the_oscillation_indicator_when_asked():
     from joint_helpers import tiny_agent, tiny_batch
-
+    from visrep.train.instruments import Oscillation
     agent = tiny_agent(oscillation_window=2)
+    Oscillation(2).attach(agent)  # as a run's instruments attach it (train/instruments.py)
     first = agent.update(tiny_batch(seed=0), step=1)
     second = agent.update(tiny_batch(seed=1), step=2)
     assert "diagnostics/oscillation" not in first  # the first block of T = 2 updates is not complete yet

@@ -211,8 +211,9 @@ def test_drq_target_is_the_mean_over_k_views_and_loss_the_mean_over_m():
 def test_oscillation_indicator_reads_the_encoders_td_gradient_before_clipping():
     # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's gradient
     from visrep.oscillation import last_conv_weight
-
+    from visrep.train.instruments import Oscillation
     _, _, agent = build(["agent.oscillation_window=2", "agent.grad_clip=1e-6"])  # clipping must not change it
+    Oscillation(2).attach(agent)  # as a run's instruments attach it (train/instruments.py)
     weight, grads = last_conv_weight(agent.encoder), []
     seen = weight.register_hook(lambda g: grads.append(g.detach().clone()))
     first = agent.update(random_batch(seed=1), step=0)

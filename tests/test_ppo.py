@@ -341,6 +341,7 @@ def test_oscillation_indicator_reads_the_encoders_gradient_per_minibatch_before_
     # agent.oscillation_window=2 with two minibatch steps per update: (|g1| + |g2|) / |g1 + g2| of the
     # last conv's gradient, unchanged by clipping at 1e-6; silent when off and when the encoder is frozen
     from visrep.oscillation import last_conv_weight
+    from visrep.train.instruments import Oscillation
 
     space = spaces.Box(np.array([-1, 0, 0], np.float32), np.ones(3, np.float32))
     frames = np.random.default_rng(1).integers(0, 255, (4, 4, 96, 96), dtype=np.uint8)
@@ -350,6 +351,8 @@ def test_oscillation_indicator_reads_the_encoders_gradient_per_minibatch_before_
         if frozen:
             freeze_(encoder)
         agent = make_ppo(cfg, encoder, (4, 96, 96), space, "cpu")
+        if cfg.oscillation_window:  # as a run's instruments attach it (train/instruments.py)
+            Oscillation(cfg.oscillation_window).attach(agent)
         buffer = RolloutBuffer(4, agent.stored_shape, agent.stored_dtype, agent.action_shape, agent.action_dtype)
         stored = [agent.store(frame) for frame in frames]  # frames, or a frozen encoder's features
         for t in range(4):

@@ -87,9 +87,22 @@ def oscillation_hook(encoder: nn.Module, window: int) -> Callable[[], dict[str, 
     return hook
 
 
-def oscillation_metric(encoder: nn.Module, window: int) -> Callable[[], dict[str, float]]:
-    """An agent's ``agent.oscillation_window`` switch: ``oscillation_hook(encoder, window)``, or a no-op
-    returning {} when the window is 0 or the encoder has no conv layer (state SAC)."""
+def attach(encoder: nn.Module, window: int) -> tuple[OscillationMeter, Callable[[], None]] | None:
+    """Meter ``encoder``'s last conv weight through a gradient tap (``visrep/taps.py``): every step
+    that trains it feeds the gradient (before clipping) to an ``OscillationMeter`` and adds
+    ``{"diagnostics/oscillation": value}`` to the step's metrics once a block is complete. Returns
+    (the meter, a function that removes the tap), or None when ``window`` is 0 or the encoder has no
+    conv layer (state SAC). How the run's instruments attach it: ``train/instruments.Oscillation``."""
+    from visrep.taps import tap_gradient
+
     if window <= 0 or not any(isinstance(m, nn.Conv2d) for m in encoder.modules()):
-        return dict
-    return oscillation_hook(encoder, window)
+        return None
+    meter = OscillationMeter(window)
+
+    def tap(weight: Tensor) -> dict[str, float]:
+        if weight.grad is not None:
+            meter.update(weight.grad)
+        value = meter.value()
+        return {} if value is None else {"diagnostics/oscillation": value}
+
+    return meter, tap_gradient(last_conv_weight(encoder), tap)

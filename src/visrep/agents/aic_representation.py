@@ -28,7 +28,6 @@ from visrep.agents.step import guarded_step
 from visrep.encoders.adaptor import MomentumAdaptorEncoder, momentum_source_weight
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_sizes
-from visrep.oscillation import oscillation_metric
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -107,8 +106,6 @@ class AICRepresentation:
         # every online parameter, frozen or not: Adam skips those without a gradient
         self.opt = adam(list(self.encoder.parameters()) + list(self.distillation.parameters())
                         + list(self.dynamics.parameters()), lr=cfg.encoder_lr)
-        # f^o is the encoder the representation loss trains (the TD loss moves only the adaptors)
-        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.steps = 0  # representation steps so far: the term_grad_every cadence
 
     @property
@@ -177,8 +174,10 @@ class AICRepresentation:
         if cfg.term_grad_every and self.steps % cfg.term_grad_every == 0:
             metrics.update(grad_norms_on(z, weighted))
         self.steps += 1
-        guarded_step([self.opt], loss, "representation/loss", "an AIC representation update", cfg.grad_clip,
-                     before_step=lambda: metrics.update(self.oscillation()))  # f^o's gradient, before clipping
+        # f^o is the encoder this loss trains (the TD loss moves only the adaptors): a gradient tap (the
+        # oscillation indicator) reads its gradient here, before clipping
+        metrics.update(guarded_step([self.opt], loss, "representation/loss", "an AIC representation update",
+                                    cfg.grad_clip))
         metrics["representation/loss"] = loss.item()
         return metrics
 

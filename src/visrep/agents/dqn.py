@@ -28,11 +28,10 @@ from visrep.agents.augmentation import (
     repeat,
 )
 from visrep.agents.networks import adam, evaluating, mlp
-from visrep.agents.step import trainable_params as optimizer_params
+from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
-from visrep.errors import ConfigError, check_finite, check_sizes
-from visrep.oscillation import oscillation_metric
+from visrep.errors import ConfigError, check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -146,7 +145,6 @@ class DQN:
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad, self.inputs) if cfg.svea else None
         self.no_aug = agent_augment("none", 0, self.inputs)  # the target's s' where it is unaugmented
-        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.updates = 0
 
     def set_encoder_trainable(self, trainable: bool) -> None:
@@ -218,21 +216,13 @@ class DQN:
         return replace(batch, action=F.one_hot(batch.action.long().view(-1), self.num_actions).float())
 
     def _step(self, loss: Tensor) -> dict[str, float]:
-        """Backward and step; returns the oscillation indicator's metric (of the gradient before clipping)."""
-        optimizers = [opt for opt in (self.q_opt, self.objective_opt) if opt is not None]
-        check_finite(loss.item(), "critic/loss", "a DQN update")  # before backward: no non-finite gradient
-        for opt in optimizers:
-            opt.zero_grad(set_to_none=True)
-        loss.backward(inputs=optimizer_params(optimizers))
-        oscillation = self.oscillation()
-        if self.cfg.grad_clip > 0:
-            for opt in optimizers:
-                torch.nn.utils.clip_grad_norm_(optimizer_params([opt]), self.cfg.grad_clip)
-        for opt in optimizers:
-            opt.step()
+        """Backward and step (each optimizer clipped on its own); returns the gradient taps' metrics
+        (the oscillation indicator reads the encoder's TD gradient before clipping)."""
+        taps = guarded_step([self.q_opt, self.objective_opt], loss, "critic/loss", "a DQN update",
+                            self.cfg.grad_clip, clip="each")
         if self.objective is not None:
             self.objective.after_update(self.encoder)
-        return oscillation
+        return taps
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> dict[str, nn.Module]:

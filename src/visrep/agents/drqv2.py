@@ -8,7 +8,6 @@ only the critic and its head have targets. n-step returns come from the replay b
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -19,11 +18,10 @@ from torch import Tensor, nn
 from visrep import accel
 from visrep.agents.augmentation import AGENT_AUGMENTS, agent_augment
 from visrep.agents.networks import TwinQ, adam, evaluating, mlp
-from visrep.agents.step import trainable_params as optimizer_params
+from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
-from visrep.errors import check_finite, check_sizes
-from visrep.oscillation import oscillation_metric
+from visrep.errors import check_sizes
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -101,8 +99,6 @@ class DrQv2:
         self.critic_opt = adam(list(self.critic.parameters()) + list(self.encoder.parameters()), lr=cfg.lr)
         self.actor_opt = adam(self.actor.parameters(), lr=cfg.lr)
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
-        # the critic loss trains the encoder: the indicator reads that gradient ({} while frozen)
-        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
 
     def set_encoder_trainable(self, trainable: bool) -> None:
         """Freeze or unfreeze the encoder (trunk and head) between stages; ``requires_grad``, train /
@@ -144,18 +140,19 @@ class DrQv2:
             h = self._trunk(self.aug(batch.obs))
         q1, q2 = self._q(self.critic, self.encoder.head, h, batch.action)
         critic_loss = ((q1 - target_q) ** 2).mean() + ((q2 - target_q) ** 2).mean()
-        oscillation = _step(self.critic_opt, critic_loss, "critic/loss", self.oscillation)
+        # the critic loss trains the encoder: a gradient tap (the oscillation indicator) reads it here
+        taps = guarded_step([self.critic_opt], critic_loss, "critic/loss", "a DrQ-v2 update")
         h = h.detach()  # actor must not train the encoder
         with autocast(self.device, self.precision):
             action = clipped_noise_action(self.actor(h), std, self.cfg.std_clip)
         aq1, aq2 = self._q(self.critic, self.encoder.head, h, action)
         actor_loss = -torch.min(aq1, aq2).mean()
-        _step(self.actor_opt, actor_loss, "actor/loss")
+        guarded_step([self.actor_opt], actor_loss, "actor/loss", "a DrQ-v2 update")
         soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
         soft_update_(self.head_target, self.encoder.head, self.cfg.critic_tau)
         return {"critic/loss": critic_loss.item(), "critic/q": q1.mean().item(),
                 "critic/target_q": target_q.mean().item(), "actor/loss": actor_loss.item(), "actor/std": std,
-                **oscillation}
+                **taps}
 
     def parts(self) -> dict[str, nn.Module]:
         return {"encoder": self.encoder, "actor": self.actor, "critic": self.critic}
@@ -171,19 +168,6 @@ class DrQv2:
     def load_state_dict(self, state: dict) -> None:
         for key, value in state.items():
             getattr(self, key).load_state_dict(value)
-
-
-def _step(opt: torch.optim.Optimizer, loss: Tensor, name: str,
-          after_backward: Callable[[], dict[str, float]] = dict) -> dict[str, float]:
-    """One step of ``opt`` on ``loss``; gradients are computed for ``opt``'s parameters only (the
-    actor loss runs through the critic, whose weight gradients it must not pay for). Returns what
-    ``after_backward`` (called between backward and the step: the oscillation indicator) returns."""
-    check_finite(loss.item(), name, "a DrQ-v2 update")  # before backward: no non-finite gradient reaches a weight
-    opt.zero_grad(set_to_none=True)
-    loss.backward(inputs=optimizer_params([opt]))
-    metrics = after_backward()
-    opt.step()
-    return metrics
 
 
 def make_drqv2(cfg: DrQv2Config, encoder: nn.Module, obs_shape: tuple, action_space, device,

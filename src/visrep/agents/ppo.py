@@ -27,10 +27,10 @@ from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate:
     normalized_advantage,
     ppo_loss,
 )
+from visrep.agents.step import guarded_step
 from visrep.agents.targets import gae
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.errors import check_sizes
-from visrep.oscillation import oscillation_metric
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -119,8 +119,6 @@ class PPOAgent:
         self.objective_optimizer = (
             self.objective.make_optimizer() if self.objective is not None else None
         )
-        # a frozen encoder has no gradient: the indicator stays silent ({})
-        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
 
     # ------------------------------------------------------------ acting
     def _obs_tensor(self, obs: np.ndarray | Tensor) -> Tensor:
@@ -285,18 +283,11 @@ class PPOAgent:
                     self.encoder, self._aux_batch(rollout, idx, action), z=z
                 )
             loss = loss + cfg.aux_weight * aux_loss
-        self.optimizer.zero_grad(set_to_none=True)
+        # max_grad_norm clips the policy's parameters (SB3's rule), not an objective's heads; the
+        # gradient taps (the oscillation indicator) read the gradient before clipping, as elsewhere
+        oscillation = guarded_step([self.optimizer, self.objective_optimizer], loss, "ppo/loss", "a PPO update",
+                                   cfg.max_grad_norm, clip=[self.optimizer])
         if self.objective_optimizer is not None:
-            self.objective_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        oscillation = self.oscillation()  # of the gradient before clipping, as the other agents
-        if cfg.max_grad_norm > 0:
-            nn.utils.clip_grad_norm_(
-                [p for g in self.optimizer.param_groups for p in g["params"]], cfg.max_grad_norm
-            )
-        self.optimizer.step()
-        if self.objective_optimizer is not None:
-            self.objective_optimizer.step()
             self.objective.after_update(self.encoder)
         return {
             **{f"ppo/{name}": term.item() for name, term in terms.items()},

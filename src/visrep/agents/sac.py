@@ -28,12 +28,12 @@ from visrep.agents.augmentation import (  # noqa: F401 - AGENT_AUGMENTS, agent_a
 )
 from visrep.agents.diagnostics import batch_diagnostics, feature_probe, grad_norm  # noqa: F401 - re-exported
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
-from visrep.agents.step import trainable_params
+from visrep.agents.step import clip_gradients, guarded_step, trainable_params
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.objectives.step import objective_step
-from visrep.oscillation import oscillation_metric
+from visrep.taps import read_taps
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -140,7 +140,6 @@ class SAC:
         self.aug = agent_augment(cfg.augment, cfg.augment_pad, self.inputs)
         self.svea_aug = agent_augment(cfg.svea_augment, cfg.augment_pad, self.inputs)
         self.no_aug = agent_augment("none", 0, self.inputs)  # the target's s' where it is unaugmented
-        self.oscillation = oscillation_metric(self.encoder, cfg.oscillation_window)
         self.fast = self._fast_update() if cfg.update_path != "modules" else None
         self.updates = 0  # updates so far: the actor / target cadence counts these
 
@@ -156,7 +155,7 @@ class SAC:
             ("an objective", self.objective is not None), ("agent.augment", cfg.augment != "none"),
             ("agent.k_target / m_q > 1", cfg.k_target > 1 or cfg.m_q > 1), ("agent.svea", cfg.svea),
             ("agent.actor_head=shared", cfg.actor_head != "own"), ("agent.micro_batch", cfg.micro_batch > 0),
-            ("agent.oscillation_window", cfg.oscillation_window > 0), ("agent.diagnostics", cfg.diagnostics),
+            ("agent.diagnostics", cfg.diagnostics),
             ("precision=bf16 (use agent.mlp_precision)", self.precision != "fp32")) if bad]
         if blockers:  # the whole fix at once: the modules path takes no agent.mlp_precision (SACConfig)
             fix = "agent.update_path=modules" + (" agent.mlp_precision=fp32" if cfg.mlp_precision != "fp32" else "")
@@ -313,7 +312,7 @@ class SAC:
             z_obs = torch.cat(zs)[:size]
             metrics.update(self._feature_probe(z_obs, batch.action))
         if self.objective is None:
-            metrics.update(self.oscillation())  # the critic's encoder gradient, before clipping
+            metrics.update(read_taps(optimizers))  # gradient taps: the critic's encoder gradient, before clipping
             metrics.update(self._critic_grad_norms())
             self._clip_and_step(optimizers)
         else:  # the joint step: critic loss + aux_weight * objective loss, one backward (the pretrain step's shape)
@@ -324,8 +323,7 @@ class SAC:
                                      extra_loss=loss, weight=cfg.aux_weight, grad_clip=cfg.grad_clip,
                                      clip_per_optimizer=True, precision=self.precision, name="critic/total_loss",
                                      where="a SAC update",
-                                     before_step=lambda: diagnostics.update(self.oscillation(),
-                                                                            **self._critic_grad_norms()))
+                                     before_step=lambda: diagnostics.update(self._critic_grad_norms()))
             metrics.update(diagnostics)
         metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
                         "critic/target_q": target_q.mean().item()})
@@ -369,11 +367,14 @@ class SAC:
         """Gradients for these optimizers' parameters only: the actor loss runs through the critic,
         whose weight gradients it must not pay for (nor leave behind). Returns their gradient norm
         before clipping when ``diagnostics`` is on (NaN when off: not computed)."""
-        _zero_grad(optimizers)
-        _backward(loss, name, optimizer_params(optimizers))
-        norm = grad_norm(optimizer_params(optimizers)) if self.cfg.diagnostics else float("nan")
-        self._clip_and_step(optimizers)
-        return norm
+        norm = [float("nan")]
+
+        def look() -> None:
+            if self.cfg.diagnostics:
+                norm[0] = grad_norm(trainable_params(optimizers))
+
+        guarded_step(optimizers, loss, name, "a SAC update", self.cfg.grad_clip, before_step=look, clip="each")
+        return norm[0]
 
     def _critic_grad_norms(self) -> dict[str, float]:
         """The critic step's gradient norms, before clipping, of the Q networks and of the encoder
@@ -397,8 +398,7 @@ class SAC:
         """Clip (``grad_clip``) and step; ``fast``: fused Adam's kernel called directly (accel.optim, same values)."""
         optimizers = [opt for opt in optimizers if opt is not None]
         if self.cfg.grad_clip > 0:
-            for opt in optimizers:
-                torch.nn.utils.clip_grad_norm_(optimizer_params([opt]), self.cfg.grad_clip)
+            clip_gradients(optimizers, self.cfg.grad_clip, "each")
         for opt in optimizers:
             if fast:
                 accel.adam_step(opt)

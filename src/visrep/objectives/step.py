@@ -17,6 +17,7 @@ from torch import Tensor, nn
 
 from visrep.errors import check_losses
 from visrep.objectives.base import Objective
+from visrep.taps import read_taps
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -50,6 +51,7 @@ def objective_step(objective: Objective, encoder: nn.Module, batch: Batch,
     metrics = {name: loss.item(), **metrics}
     check_losses(metrics, where, run_dir)
     loss.backward()
+    metrics.update(read_taps(optimizers))  # a study instrument's gradient taps (agents/step.py)
     if before_step is not None:
         before_step()
     if grad_clip > 0:

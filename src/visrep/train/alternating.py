@@ -38,7 +38,6 @@ from visrep import checkpoint
 from visrep.config import Config
 from visrep.errors import CheckpointError, ConfigError
 from visrep.train.builders import build_parts, build_replay
-from visrep.train.divergence import DivergenceGuard
 from visrep.train.drift import drift_columns
 from visrep.train.evaluate import episode_seed
 from visrep.train.session import Session, replay_step
@@ -113,7 +112,6 @@ class AlternatingTrainer:
         self.probe_idx = np.zeros(0, np.int64)
         self.probe_start: tuple[torch.Tensor, torch.Tensor] | None = None
         self.sums: dict[str, list[float]] = defaultdict(lambda: [0.0, 0])  # running means of a stage / epoch
-        self.guard = DivergenceGuard.from_config(cfg, self.action_repeat)  # None: no Q to bound
 
     @property
     def counters(self) -> dict:
@@ -122,8 +120,6 @@ class AlternatingTrainer:
     def save(self) -> Path:
         extra = {"action_rng": generator_state(self.rng), "epoch_order": torch.from_numpy(self.order.copy()),
                  "stage_sums": {k: list(v) for k, v in self.sums.items()}}
-        if self.guard is not None:
-            extra["divergence_guard"] = self.guard.state_dict()
         if self.probe_start is not None:
             extra["drift_probe"] = {"idx": torch.from_numpy(self.probe_idx.copy()), "z": self.probe_start[0],
                                     "action": self.probe_start[1]}
@@ -133,8 +129,6 @@ class AlternatingTrainer:
         set_generator_state(self.rng, state["action_rng"])
         self.order = state["epoch_order"].numpy().astype(np.int64)
         self.sums.update({k: [float(v[0]), int(v[1])] for k, v in state["stage_sums"].items()})
-        if self.guard is not None and "divergence_guard" in state:
-            self.guard.load_state_dict(state["divergence_guard"])
         if "drift_probe" in state:
             probe = state["drift_probe"]
             self.probe_idx = probe["idx"].numpy().astype(np.int64)
@@ -147,7 +141,7 @@ class AlternatingTrainer:
 
     # ------------------------------------------------------------------ the schedule
     def run(self, resume: bool = False) -> dict:
-        state = self.session.start(self.agent, resume, self.device)
+        state = self.session.start(self.agent, resume, self.device, self.action_repeat)
         if state is not None:
             self._restore(state)
         # the encoder is trainable only inside representation stages (stepping: only inside its update)
@@ -186,8 +180,7 @@ class AlternatingTrainer:
             row.update(epochs=c["epoch"], updates=c["stage_updates"])
         elif c["stage"] == POLICY:
             means = self._means()
-            guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
-            row.update(updates=c["stage_updates"], **means, **guard)
+            row.update(updates=c["stage_updates"], **means, **s.instruments.columns(c["frame"], means, s.bar))
         s.logger.log("stages", c["frame"], row)
         initial_done = self.alt.mode == "initial" and c["stage"] == REPRESENT  # pretrained once: frozen for good
         c["stage"] = COLLECT if initial_done else (c["stage"] + 1) % 3
@@ -312,15 +305,14 @@ class AlternatingTrainer:
             obs, reward, done = replay_step(s, self.env, self.agent, self.replay, self.rng, obs, cfg.seed_frames,
                                             self.action_repeat)
             total, length = total + reward, length + 1
-            if self.guard is not None:
-                self.guard.observe_reward(reward)
+            s.instruments.observe_reward(reward)
             if self._per_step():
                 self._stepping_updates(updates)
         c["episode"] += 1
         means = {k: float(np.mean(v)) for k, v in updates.items()}
-        guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
         s.logger.log("train", c["frame"], {"episode": c["episode"], "cycle": c["cycle"], "episode_return": total,
-                                           "episode_length": length, "fps": s.fps(), **means, **guard})
+                                           "episode_length": length, "fps": s.fps(), **means,
+                                           **s.instruments.columns(c["frame"], means, s.bar)})
 
     def _stepping_updates(self, updates: dict[str, list]) -> None:
         """Per env step. Stepping decoupling: the encoder by its objectives, then the policy on the frozen

@@ -17,7 +17,6 @@ import numpy as np
 
 from visrep.config import Config
 from visrep.train.builders import build_parts, build_replay
-from visrep.train.divergence import DivergenceGuard
 from visrep.train.evaluate import episode_seed
 from visrep.train.session import Session, replay_step
 from visrep.utils import generator_state, set_generator_state
@@ -35,7 +34,6 @@ class OffPolicyTrainer:
         self.rng = np.random.default_rng(cfg.seed)  # seed-phase random actions
         # diagnostics draw their own transitions: the run's replay / torch RNG streams stay untouched
         self.diagnostics_rng = np.random.default_rng(cfg.seed + 20_000)
-        self.guard = DivergenceGuard.from_config(cfg, self.action_repeat)  # None: no Q to bound
 
     @property
     def counters(self) -> dict:
@@ -47,19 +45,14 @@ class OffPolicyTrainer:
 
     def save(self) -> Path:
         replay = self.replay if self.cfg.checkpoint_replay else None
-        extra = {"action_rng": generator_state(self.rng)}
-        if self.guard is not None:
-            extra["divergence_guard"] = self.guard.state_dict()
-        return self.session.save(self.agent, extra, replay=replay)
+        return self.session.save(self.agent, {"action_rng": generator_state(self.rng)}, replay=replay)
 
     def run(self, resume: bool = False) -> dict:
         from visrep import checkpoint
 
-        state = self.session.start(self.agent, resume, self.device)
+        state = self.session.start(self.agent, resume, self.device, self.action_repeat)
         if state is not None:
             set_generator_state(self.rng, state["action_rng"])
-            if self.guard is not None and "divergence_guard" in state:
-                self.guard.load_state_dict(state["divergence_guard"])
             replay_file = checkpoint.replay_path(Path(state["path"]))
             if self.cfg.checkpoint_replay:
                 if not replay_file.is_file():
@@ -98,8 +91,7 @@ class OffPolicyTrainer:
             obs, reward, done = replay_step(s, self.env, self.agent, self.replay, self.rng, obs, cfg.seed_frames,
                                             self.action_repeat)
             total, length = total + reward, length + 1
-            if self.guard is not None:
-                self.guard.observe_reward(reward)
+            s.instruments.observe_reward(reward)
             if (c["frame"] >= cfg.seed_frames and c["step"] % cfg.update_every_steps == 0
                     and len(self.replay) >= cfg.agent.batch_size):
                 for _ in range(cfg.updates_per_step):
@@ -113,9 +105,9 @@ class OffPolicyTrainer:
                 s.evaluate_if_due(self.agent, self.eval_env)
         c["episode"] += 1
         means = {k: float(np.mean(v)) for k, v in updates.items()}
-        guard = self.guard.columns(c["frame"], means, s.bar) if self.guard is not None else {}
         s.logger.log("train", c["frame"], {"episode": c["episode"], "episode_return": total,
-                                           "episode_length": length, "fps": s.fps(), **means, **guard})
+                                           "episode_length": length, "fps": s.fps(), **means,
+                                           **s.instruments.columns(c["frame"], means, s.bar)})
 
 
     def _log_q_minus_mc(self) -> None:

@@ -66,7 +66,7 @@ class OnPolicyTrainer:
 
     def run(self, resume: bool = False) -> dict[str, Any]:
         s, c, cfg = self.session, self.session.counters, self.cfg
-        state = s.start(self.agent, resume, self.device)
+        state = s.start(self.agent, resume, self.device, self.repeat)
         if state is not None:
             self.episode = {k: float(v) for k, v in state["episode_stats"].items()}
             self.actions = list(state["episode_actions"].numpy())
@@ -128,6 +128,7 @@ class OnPolicyTrainer:
         train_reward = float(info.get("train_reward", reward))
         self.buffer.add(stored, sample, log_prob, train_reward, terminated, truncated, next_stored)
         s.add_frames(int(info.get("frames", self.repeat)))
+        s.instruments.observe_reward(train_reward)  # what the agent learns on
         ep = self.episode
         ep["episode_return"] += float(reward)  # raw env reward: what evaluation also measures
         ep["episode_train_return"] += train_reward
@@ -150,7 +151,8 @@ class OnPolicyTrainer:
         c["updates"] += 1
         fps = (c["frame"] - self.start_frame) / max(time.time() - self.start_time, 1e-9)
         s.logger.log("train", c["frame"], {**metrics, "ppo/update_seconds": time.time() - t0, "train/fps": fps,
-                                           "train/updates": c["updates"]})
+                                           "train/updates": c["updates"],
+                                           **s.instruments.columns(c["frame"], metrics, s.bar)})
 
 
 def _action_tensor(actions: list[np.ndarray], action_space) -> torch.Tensor:

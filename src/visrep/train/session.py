@@ -12,9 +12,10 @@ One set of rules for every paradigm (docs/ARCHITECTURE.md, "Loops"):
 - **Evaluation** every ``eval_every_frames`` on the evaluation env (``builders.build_eval_env``), the
   policy mean and the true env reward; ``eval.csv`` gets a row and ``best.pt`` the weights of the best
   evaluation so far.
-- **Parameter trajectory** (``trajectory_every_frames`` > 0, the AIC study's Fig. 10): the last conv
-  layer's weight of the agent's encoder at frame 0 and every ``trajectory_every_frames`` after, written
-  where the loops evaluate (``analysis/trajectory.py``); on resume the snapshots above the resumed frame go.
+- **Instruments** (``train/instruments.py``: the oscillation indicator, the parameter trajectory, the
+  divergence guard, and any registered from outside) attach in ``start``; their states ride in the
+  checkpoints, a resume rewinds them, the evaluation points are their safe points, and ``close``
+  detaches them.
 - **Signals**: ``stop_request`` turns the first SIGINT / SIGTERM into a flag the loop polls at its
   next safe point; a second one interrupts at once (the last checkpoint survives).
 """
@@ -28,11 +29,11 @@ from typing import Any
 import torch
 
 from visrep import checkpoint
-from visrep.analysis import trajectory
 from visrep.errors import CheckpointError, DiskSpaceError, check_losses
 from visrep.log import Logger
 from visrep.optim import configured_hyperparameters, optimizers_of
 from visrep.train.evaluate import evaluate
+from visrep.train.instruments import Instruments
 from visrep.train.signals import StopRequest
 from visrep.utils import rng_state, seed_everything, set_rng_state
 
@@ -58,22 +59,26 @@ class Session:
                                          **extra_counters}
         self.logger = Logger(self.run_dir, cfg.tensorboard)
         self.last_eval: dict | None = None
-        self._trajectory_on = False  # set by start()
+        self.instruments = Instruments([])  # built by start()
         self.bar = None
         self.stop = StopRequest()
         self._tick = (time.perf_counter(), 0)
 
     # ------------------------------------------------------------------ start
-    def start(self, agent: Any, resume: bool, map_location: torch.device | str = "cpu") -> dict | None:
-        """Resume (returns the checkpoint's state, for the loop's extra parts) or start afresh."""
-        self._start_trajectory(agent)
+    def start(self, agent: Any, resume: bool, map_location: torch.device | str = "cpu",
+              action_repeat: int = 1) -> dict | None:
+        """Resume (returns the checkpoint's state, for the loop's extra parts) or start afresh; the
+        run's instruments are built and attached (``action_repeat``: the divergence guard's r_max)."""
+        self.instruments = Instruments.build(self.cfg, agent, action_repeat)
+        state = None
         if resume:
-            return self.restore(agent, map_location)
-        if self.cfg.init_from:  # cross-task transfer: start from another run's weights
+            state = self.restore(agent, map_location)
+        elif self.cfg.init_from:  # cross-task transfer: start from another run's weights
             from visrep.transfer import init_from
 
             init_from(agent, self.cfg.init_from, self.cfg.init_parts, record_dir=self.run_dir, seed=self.cfg.seed)
-        return None
+        self.instruments.start(self, agent, resumed=resume)
+        return state
 
     def restore(self, agent: Any, map_location: torch.device | str = "cpu") -> dict:
         found = checkpoint.load_newest_good(self.run_dir, map_location, warn=_warn)
@@ -92,7 +97,8 @@ class Session:
         else:  # checkpoints from before log_rows: keep what was logged up to the checkpoint's frame
             self.logger.truncate_after(self.counters["frame"])
         self.logger.purge_tensorboard_after(self.counters["frame"])
-        trajectory.remove_after(self.run_dir, self.counters["frame"])  # recorded again: no duplicates
+        self.instruments.load_checkpoint_state(state)
+        self.instruments.rewind(self)  # e.g. trajectory snapshots above the frame go: recorded again
         state["path"] = str(path)
         return state
 
@@ -105,7 +111,8 @@ class Session:
     def save(self, agent: Any, extra: dict | None = None, replay: Any = None, at: dict | None = None) -> Path:
         """Checkpoint the agent with the loop's position: now, or ``at`` (a ``snapshot()`` a loop kept
         from an earlier safe point at which the agent was as it is now: PPO's last rollout boundary)."""
-        state = {"agent": agent.state_dict(), **(at or self.snapshot()), "format": 2, **(extra or {})}
+        state = {"agent": agent.state_dict(), **(at or self.snapshot()), "format": 2, **(extra or {}),
+                 **self.instruments.checkpoint_state()}
         frame = int(state["counters"]["frame"])
         return checkpoint.save(self.run_dir, frame, state, replay=replay, keep=self.cfg.keep_checkpoints,
                                keep_replays=self.cfg.keep_replays)
@@ -122,7 +129,7 @@ class Session:
 
     # ------------------------------------------------------------------ evaluation
     def evaluate_if_due(self, agent: Any, eval_env: Any) -> dict | None:
-        self.record_trajectory_if_due(agent)  # the loops' safe points are the evaluation points
+        self.instruments.safe_point(self, agent)  # the loops' safe points are the evaluation points
         c, cfg = self.counters, self.cfg
         if c["frame"] < c["next_eval"] or cfg.eval_episodes <= 0:
             return None
@@ -141,27 +148,6 @@ class Session:
         while c["next_eval"] <= c["frame"]:
             c["next_eval"] += cfg.eval_every_frames
         return result
-
-    # ------------------------------------------------------------------ parameter trajectory
-    def _start_trajectory(self, agent: Any) -> None:
-        """With ``trajectory_every_frames`` on: meta.json, or one warning when there is no conv layer."""
-        self._trajectory_on = self.cfg.trajectory_every_frames > 0
-        if self._trajectory_on and trajectory.conv_weight(agent) is None:
-            _warn(f"trajectory_every_frames={self.cfg.trajectory_every_frames}: the encoder has no conv layer; "
-                  "no parameter trajectory is recorded")
-            self._trajectory_on = False
-        elif self._trajectory_on:
-            trajectory.write_meta(self.run_dir, agent)
-
-    def record_trajectory_if_due(self, agent: Any) -> Path | None:
-        """Save the last conv weight once the frame passes the next trajectory point (0, N, 2N, ...)."""
-        c = self.counters
-        if not self._trajectory_on or c["frame"] < c["next_trajectory"]:
-            return None
-        path = trajectory.save_snapshot(self.run_dir, c["frame"], trajectory.conv_weight(agent))
-        while c["next_trajectory"] <= c["frame"]:
-            c["next_trajectory"] += self.cfg.trajectory_every_frames
-        return path
 
     # ------------------------------------------------------------------ progress and logging
     def open_bar(self, desc: str = ""):
@@ -196,6 +182,7 @@ class Session:
         return f"stopped at frame {self.counters['frame']}; continue with: visrep train --resume {self.run_dir}"
 
     def close(self) -> None:
+        self.instruments.close()
         if self.bar is not None:
             self.bar.close()
             self.bar = None
