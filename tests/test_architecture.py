@@ -22,6 +22,10 @@ RULES = {  # docs/ARCHITECTURE.md's "must not import" column
     "objectives": ("visrep.agents", "visrep.data", "visrep.envs", "visrep.log"),
     "agents": ("visrep.envs", "visrep.data", "visrep.log", "visrep.analysis", "visrep.train", "visrep.oscillation"),
     "taps.py": ("visrep",),
+    "analysis": ("visrep.train", "visrep.commands"),  # analyses read results; rebuilding a run is train/'s
+    "train": ("visrep.commands",),
+    "sweep.py": ("visrep.commands",),
+    "api.py": ("visrep.commands",),
     "imitation": ("visrep.envs", "visrep.log"),
     "data": ("visrep.agents", "visrep.objectives"),
     "log.py": ("visrep.agents",),

@@ -135,7 +135,7 @@ def _same_pretrain(run_dir: Path, straight: Path) -> None:
     strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(d / "train.csv")]
              for d in (run_dir, straight)]
     assert strip[0] == strip[1]
-    a, b = (torch.load(checkpoint.latest(d), weights_only=True)["encoder"] for d in (straight, run_dir))
+    a, b = (torch.load(checkpoint.latest(d), weights_only=True)["agent"]["encoder"] for d in (straight, run_dir))
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 

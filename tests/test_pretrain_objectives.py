@@ -185,8 +185,8 @@ def test_pretrain_resume_equals_an_uninterrupted_run(tmp_path):
     assert checkpoint.latest(parted).name.endswith(f"{4:010d}.pt")  # 2 iterations per epoch
     summary = pretrain(cfg(4), parted, resume=True)  # ... and resumed to 4
     assert summary["iterations"] == 8
-    a = torch.load(checkpoint.latest(straight), weights_only=True)["encoder"]
-    b = torch.load(checkpoint.latest(parted), weights_only=True)["encoder"]
+    a = torch.load(checkpoint.latest(straight), weights_only=True)["agent"]["encoder"]
+    b = torch.load(checkpoint.latest(parted), weights_only=True)["agent"]["encoder"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     strip = [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(straight / "train.csv")]
     assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(parted / "train.csv")]
@@ -308,12 +308,52 @@ def test_pretrain_cosine_adamw_resume_equals_an_uninterrupted_run(tmp_path):
     middle = torch.load(checkpoint.latest(parted), weights_only=True)
     assert [s["last_epoch"] for s in middle["schedules"]] == [4, 4]  # the schedules' state is saved
     assert pretrain(cfg, parted, resume=True)["iterations"] == 8
-    a = torch.load(checkpoint.latest(straight), weights_only=True)
-    b = torch.load(checkpoint.latest(parted), weights_only=True)
+    a = torch.load(checkpoint.latest(straight), weights_only=True)["agent"]
+    b = torch.load(checkpoint.latest(parted), weights_only=True)["agent"]
     assert all(torch.equal(a["encoder"][k], b["encoder"][k]) for k in a["encoder"])
     # warm-up 2 iterations, then cosine over 6: at 4 the factor is 0.5 (1 + cos(pi / 3)) = 0.75
-    assert middle["optimizers"][0]["param_groups"][0]["lr"] == pytest.approx(7.5e-4)
+    assert middle["agent"]["optimizers"][0]["param_groups"][0]["lr"] == pytest.approx(7.5e-4)
     assert b["optimizers"][0]["param_groups"][0]["lr"] == a["optimizers"][0]["param_groups"][0]["lr"]
     assert a["optimizers"][0]["param_groups"][0]["weight_decay"] == 0.05
     strip = [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(straight / "train.csv")]
     assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(parted / "train.csv")]
+
+
+def test_a_pretrain_checkpoint_of_the_layout_before_session_still_resumes(tmp_path):
+    # before pretraining ran on train.session.Session its checkpoints held encoder / objective /
+    # optimizers at the top level, counters in iterations and both RNG states under "rng"
+    import shutil
+
+    from visrep import checkpoint
+    from visrep.log import read_csv
+    from visrep.train.pretrain import pretrain
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(4)
+    writer = DatasetWriter({"frame_skip": 1, "frame_stack": 2})
+    writer.add_episode(rng.integers(0, 255, (10, 1, 96, 96), dtype=np.uint8),
+                       rng.random((10, 3)).astype(np.float32), np.zeros(10, np.float32))
+    data = writer.dataset().save(tmp_path / "d.npz")
+    cfg = config.from_dict({
+        "encoder": {"name": "conv6", "channels": [4, 4, 4, 4, 4, 4], "final_relu": False},
+        "objective": {"name": "vae"},
+        "pretrain": {"dataset": str(data), "epochs": 4, "batch_size": 4, "checkpoint_every_epochs": 2,
+                     "figures": False},
+        "progress": False, "tensorboard": False, "seed": 5})
+    straight, parted = tmp_path / "straight", tmp_path / "parted"
+    straight.mkdir()
+    pretrain(cfg, straight)
+    shutil.copytree(straight, parted)
+    checkpoint.latest(parted).unlink()
+    path = checkpoint.latest(parted)
+    new = torch.load(path, weights_only=True)
+    old = {**new["agent"], "schedules": new["schedules"], "row": new["row"], "sums": new["sums"],
+           "counters": {"iteration": new["counters"]["frame"], "seconds": new["counters"]["seconds"]},
+           "rng": {"numpy": new["numpy_rng"], "global": new["rng"]}, "log_rows": new["log_rows"]}
+    torch.save(old, path)
+    assert pretrain(cfg, parted, resume=True)["iterations"] == 8
+    a, b = (torch.load(checkpoint.latest(d), weights_only=True)["agent"]["encoder"] for d in (straight, parted))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(d / "train.csv")]
+             for d in (straight, parted)]
+    assert strip[0] == strip[1]

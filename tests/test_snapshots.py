@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from visrep import checkpoint, config, rundir
-from visrep.analysis.snapshots import main, parse_times, snapshot_strip, tint
+from visrep.analysis.snapshots import parse_times, snapshot_strip, tint
+from visrep.commands.snapshots import main
 
 
 def test_tint_is_a_blend_toward_green():

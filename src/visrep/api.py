@@ -62,7 +62,7 @@ def train(preset: str = "quick", *overrides: str, resume: str | Path | None = No
     """``visrep train PRESET key=value ...`` (or ``--resume RUN_DIR``): the same run dir, logs, checkpoints
     and progress bar. Returns a ``Run``."""
     from visrep import config, registry, rundir
-    from visrep.commands.train import run as run_paradigm
+    from visrep.train.dispatch import run as run_paradigm
 
     items = _overrides(overrides, keywords)
     if resume is not None:

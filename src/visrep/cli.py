@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("visrep.commands.bench", "benchmarks printing JSON: visrep bench throughput|ppo --json"),
     "collect": ("visrep.commands.collect", "collect a frame dataset from a policy or a training run"),
     "pretrain": ("visrep.commands.pretrain", "pretrain an encoder with an objective on a frame dataset"),
-    "snapshots": ("visrep.analysis.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
+    "snapshots": ("visrep.commands.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
     "sweep": ("visrep.commands.sweep", "resumable grid of presets × overrides × seeds: visrep sweep debug --seeds 1-3"),
     "analyze": ("visrep.commands.analyze", "imitation figures (study Figs. 9-11): visrep analyze RUN_DIR [--out DIR]"),
     "reproduce": ("visrep.commands.reproduce", "sweep + report behind a study table: visrep reproduce ITEM"),

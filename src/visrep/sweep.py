@@ -313,7 +313,7 @@ def expected_disk(cfg: Any) -> int:
 def execute(sweep_dir: Path, trial: dict[str, Any], action: str, threads: int) -> str:
     """Run one trial in this process; returns ``finished`` or ``interrupted`` (errors propagate)."""
     from visrep import config, rundir
-    from visrep.commands.train import run
+    from visrep.train.dispatch import run
 
     run_dir = Path(sweep_dir) / trial["id"]
     extra = [f"torch_threads={threads}", "progress=false"]

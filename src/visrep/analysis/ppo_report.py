@@ -5,21 +5,18 @@
 - ``best_agent_table``: each run's ``best.pt`` evaluated over 100 consecutive episodes without
   exploration noise on the raw env reward (the study's Tables 1-2 shape).
 
-``python -m visrep.analysis.ppo_report RUN_DIR [RUN_DIR ...] [--episodes 100] [--json]``.
+``assemble`` puts them together from rebuilt runs and evaluated best agents; the rebuilding and the
+evaluation are ``train/best.py`` (``visrep report RUN_DIRS --best-agent 100``, or
+``python -m visrep.train.best RUN_DIR [RUN_DIR ...] [--episodes 100] [--json]``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from visrep import rundir
 from visrep.data.rollout import RolloutBuffer
 
 # The decoupled study (CarRacing-v0, its tuned setting of Sec. 5.2). Table 2: the best agent of Table 1
@@ -67,16 +64,6 @@ def study_tables(best_agents: list[dict[str, Any]]) -> dict[str, list[dict[str, 
     return {"table1": table1, "table2": sorted(table2, key=lambda r: -r["return_mean"])}
 
 
-def build_run_agent(run_dir: Path) -> tuple[Any, Any, Any]:
-    """(config, agent, eval env) rebuilt from a run dir's config.yaml (untrained weights)."""
-    from visrep.train.builders import build_parts
-
-    cfg = rundir.load_run_config(run_dir).replace(device="cpu")
-    parts = build_parts(cfg)
-    parts.env.close()
-    return cfg, parts.agent, parts.eval_env
-
-
 def parameter_table(agent: Any) -> dict[str, dict[str, int]]:
     """Per part and in total: parameters and the ones the RL update trains (requires_grad)."""
     rows = {}
@@ -103,52 +90,6 @@ def memory_table(obs_shape: tuple, repr_dim: int, rollout_steps: int, action_sha
         "features_obs_bytes": features.obs_nbytes,
         "ratio": frames.nbytes / features.nbytes,
     }
-
-
-def evaluate_best(run_dir: Path, episodes: int = 100) -> dict[str, Any]:
-    """A run's ``best.pt`` over ``episodes`` consecutive deterministic episodes, raw reward."""
-    from visrep.train.evaluate import evaluate
-
-    cfg, agent, eval_env = build_run_agent(run_dir)
-    best = torch.load(Path(run_dir) / "best.pt", map_location="cpu", weights_only=True)
-    for name, module in agent.parts().items():
-        module.load_state_dict(best["agent"][name])
-    result = evaluate(agent, eval_env, episodes, cfg.seed, step=0)  # the loops' evaluation seeds
-    eval_env.close()
-    result.pop("returns", None)
-    return {
-        "run_dir": str(run_dir),
-        "run_name": cfg.run_name,
-        "seed": cfg.seed,
-        "best_frame": best["frame"],
-        "best_eval_during_training": best["return_mean"],
-        "episodes": episodes,
-        **result,
-    }
-
-
-def best_agent_table(run_dirs: list[Path], episodes: int = 100) -> list[dict[str, Any]]:
-    return [evaluate_best(Path(d), episodes) for d in run_dirs]
-
-
-def report(run_dirs: list[Path], episodes: int = 100) -> dict[str, Any]:
-    """Parameters and memory (once per run name) and the best-agent table for ``run_dirs``."""
-    out: dict[str, Any] = {"parameters": {}, "memory": {}, "best_agents": []}
-    for run_dir in run_dirs:
-        cfg, agent, eval_env = build_run_agent(Path(run_dir))
-        eval_env.close()
-        out["parameters"].setdefault(cfg.run_name, parameter_table(agent))
-        obs_shape = tuple(agent.encoder.obs_shape)
-        out["memory"].setdefault(
-            cfg.run_name,
-            memory_table(
-                obs_shape, int(agent.encoder.repr_dim), cfg.agent.rollout_steps, agent.action_shape
-            ),
-        )
-    if episodes > 0:
-        out["best_agents"] = best_agent_table([Path(d) for d in run_dirs], episodes)
-        out.update(study_tables(out["best_agents"]))
-    return out
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -196,18 +137,14 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="visrep-ppo-report", description=__doc__.splitlines()[0])
-    parser.add_argument("run_dirs", nargs="+", type=Path)
-    parser.add_argument(
-        "--episodes", type=int, default=100, help="0: skip the best-agent evaluation"
-    )
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
-    result = report(args.run_dirs, args.episodes)
-    print(json.dumps(result, default=str) if args.json else markdown(result))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def assemble(rebuilt: list[tuple[Any, Any]], best_agents: list[dict[str, Any]]) -> dict[str, Any]:
+    """Parameters and memory (once per run name) of the rebuilt ``(config, agent)`` pairs, and the
+    best-agent table with its study views when ``best_agents`` has rows."""
+    out: dict[str, Any] = {"parameters": {}, "memory": {}, "best_agents": list(best_agents)}
+    for cfg, agent in rebuilt:
+        out["parameters"].setdefault(cfg.run_name, parameter_table(agent))
+        out["memory"].setdefault(cfg.run_name, memory_table(
+            tuple(agent.encoder.obs_shape), int(agent.encoder.repr_dim), cfg.agent.rollout_steps, agent.action_shape))
+    if best_agents:
+        out.update(study_tables(out["best_agents"]))
+    return out

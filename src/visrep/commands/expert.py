@@ -22,8 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from visrep import config, rundir
-    from visrep.commands.train import run as train
     from visrep.imitation.expert import ExpertConfig
+    from visrep.train.dispatch import run as train
     from visrep.train.expert import record_from_run
 
     if args.from_run is not None:

@@ -74,7 +74,8 @@ def main(args: argparse.Namespace) -> int:
     table = markdown_table(groups)
     (args.out / "final_returns.md").write_text(table)
     if args.best_agent > 0:
-        from visrep.analysis.ppo_report import markdown, report
+        from visrep.analysis.ppo_report import markdown
+        from visrep.train.best import report
 
         table += "\n" + markdown(report(runs, episodes=args.best_agent))
         (args.out / "final_returns.md").write_text(table)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from visrep import config, registry, rundir
+from visrep.train.dispatch import run  # noqa: F401 - re-exported (the paradigm dispatch lives in train/)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,10 +33,3 @@ def main(args: argparse.Namespace) -> int:
     if result.get("eval"):
         print(f"final eval return: {result['eval']['return_mean']:.1f} at frame {result['frame']}", file=sys.stderr)
     return 0
-
-
-def run(cfg: config.Config, run_dir: Path, resume: bool = False) -> dict:
-    """Run ``cfg``'s paradigm (a row of ``registry.PARADIGMS``) in ``run_dir``."""
-    registry.check_agent(cfg.paradigm, cfg.agent.name)
-    return registry.resolve(registry.paradigm(cfg.paradigm).run)(cfg, run_dir, resume=resume)
-

@@ -17,7 +17,6 @@ continues (or extends) a run, identically to an uninterrupted one from an epoch-
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,39 +105,70 @@ def resolve_geometry(p: PretrainConfig, dataset: Any) -> tuple[int, int, int]:
     return stack, p.spacing or dataset.frame_skip, p.offset or dataset.frame_skip
 
 
+class PretrainParts:
+    """What a pretraining run's ``Session`` checkpoints as its "agent": the encoder, the objective and
+    their optimizers (attributes, so ``optim.optimizers_of`` finds them for a resume's hyper-parameter
+    rule). The schedules are loop state (they are re-stretched to the iteration reached on resume)."""
+
+    def __init__(self, encoder: Any, objective: Any, encoder_opt: Any, objective_opt: Any):
+        self.encoder, self.objective = encoder, objective
+        self.encoder_opt, self.objective_opt = encoder_opt, objective_opt
+
+    @property
+    def optimizers(self) -> list:
+        return [o for o in (self.encoder_opt, self.objective_opt) if o is not None]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"encoder": self.encoder.state_dict(), "objective": self.objective.state_dict(),
+                "optimizers": [o.state_dict() for o in self.optimizers]}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.encoder.load_state_dict(state["encoder"])
+        self.objective.load_state_dict(state["objective"])
+        for opt, opt_state in zip(self.optimizers, state["optimizers"]):
+            opt.load_state_dict(opt_state)  # moments and steps; the config keeps lr / weight decay
+
+
+def upgrade_checkpoint(state: dict[str, Any]) -> dict[str, Any]:
+    """A pretraining checkpoint written before pretraining ran on ``Session`` (encoder, objective and
+    optimizers at the top level, counters in iterations, both RNG states under ``rng``) in today's
+    layout; today's are returned as they are."""
+    if "agent" in state:
+        return state
+    counters = state["counters"]
+    return {**{k: v for k, v in state.items() if k not in ("encoder", "objective", "optimizers", "counters", "rng")},
+            "agent": {key: state[key] for key in ("encoder", "objective", "optimizers")},
+            "counters": {"frame": int(counters["iteration"]), "step": int(counters["iteration"]),
+                         "seconds": float(counters["seconds"])},
+            "rng": state["rng"]["global"], "numpy_rng": state["rng"]["numpy"]}
+
+
 def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg.encoder`` with ``cfg.objective`` on ``cfg.pretrain.dataset``; returns a
-    summary (``stopped: True`` when a signal ended it early: resume with ``--resume``)."""
+    summary (``stopped: True`` when a signal ended it early: resume with ``--resume``).
+
+    The run is a ``train.session.Session`` like every loop's (threads, seeds, logger, resume from the
+    newest good checkpoint with the logs cut back to it, signals, atomic checkpoints): its frame
+    counter counts iterations (train.csv's ``frame`` column and the checkpoint names are iterations)."""
     import numpy as np
     import torch
-    from tqdm import tqdm
 
-    from visrep import checkpoint, registry
+    from visrep import registry
     from visrep.encoders.pretrained import build_encoder, save_encoder
-    from visrep.log import Logger
     from visrep.objectives.step import objective_step
-    from visrep.optim import configured_hyperparameters, load_schedule, make_optimizer, make_schedule
-    from visrep.train.signals import StopRequest
-    from visrep.utils import (
-        generator_state,
-        resolve_device,
-        resolve_precision,
-        rng_state,
-        seed_everything,
-        set_generator_state,
-        set_rng_state,
-    )
+    from visrep.optim import load_schedule, make_optimizer, make_schedule
+    from visrep.train.session import Session
+    from visrep.utils import generator_state, resolve_device, resolve_precision, set_generator_state
 
     p = cfg.pretrain
-    if cfg.torch_threads > 0:  # as every training loop does (train/session.py)
-        torch.set_num_threads(cfg.torch_threads)
-    seed_everything(cfg.seed)
+    session = Session(cfg, run_dir, seconds=0.0)  # threads and seeds first, as every loop
     device = resolve_device(cfg.device)
     precision = resolve_precision(cfg.precision, device)
     dataset = load_dataset(p.dataset)
     stack, spacing, offset = resolve_geometry(p, dataset)
     anchors = dataset.anchors(stack, spacing, offset)
     if len(anchors) < p.batch_size:
+        session.close()
         raise ValueError(
             f"dataset has {len(anchors)} usable anchors for stack {stack} spacing {spacing} "
             f"offset {offset}, fewer than batch_size {p.batch_size}"
@@ -149,87 +179,69 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         cfg.objective, encoder, obs_shape, tuple(dataset.actions.shape[1:])
     )
     if objective is None:
+        session.close()
         raise ValueError("pretraining needs an objective: objective.name=vae | infomax | ...")
     objective = objective.to(device)
-    optimizers = [make_optimizer(p.optimizer, encoder.parameters(), p.lr, p.weight_decay),
-                  objective.make_optimizer()]
-    optimizers = [o for o in optimizers if o is not None]
-    logger = Logger(run_dir, tensorboard=cfg.tensorboard)
+    parts = PretrainParts(encoder, objective, make_optimizer(p.optimizer, encoder.parameters(), p.lr, p.weight_decay),
+                          objective.make_optimizer())
+    optimizers = parts.optimizers
     rng = np.random.default_rng(cfg.seed)
     per_epoch = len(anchors) // p.batch_size
     total = max(1, int(round(p.epochs * per_epoch)))
     warmup = int(round(p.warmup_epochs * per_epoch))
     schedules = [make_schedule(opt, p.schedule, total, warmup) for opt in optimizers]
     sums: dict[str, float] = {}
-    start, it, spent, row = time.time(), 0, 0.0, {}
-
-    def save() -> None:
-        checkpoint.save(run_dir, it, {
-            "encoder": encoder.state_dict(), "objective": objective.state_dict(),
-            "optimizers": [o.state_dict() for o in optimizers], "schedules": [s.state_dict() for s in schedules],
-            "row": row, "sums": sums,
-            "counters": {"iteration": it, "seconds": spent + time.time() - start},
-            "rng": {"numpy": generator_state(rng), "global": rng_state()},
-            "log_rows": logger.row_counts()})  # resume cuts train.csv back to these rows (the loops' rule)
-
-    if resume:  # the newest checkpoint that loads, like the loops (Session.restore)
-        found = checkpoint.load_newest_good(run_dir, warn=lambda line: print(f"visrep: {line}", file=sys.stderr))
-        if found is None:
-            raise checkpoint.CheckpointError(f"nothing to resume in {run_dir}: it has no checkpoint yet "
-                                             "(start it again without --resume)")
-        state = found[1]
-        encoder.load_state_dict(state["encoder"])
-        objective.load_state_dict(state["objective"])
-        with configured_hyperparameters({f"optimizer{i}": o for i, o in enumerate(optimizers)}) as hyper:
-            for opt, opt_state in zip(optimizers, state["optimizers"]):
-                opt.load_state_dict(opt_state)  # moments and steps; the config keeps lr / weight decay
-        if hyper.changes:
-            print(f"visrep: resume: optimizer settings from the config, not the checkpoint: "
-                  f"{'; '.join(hyper.changes)}", file=sys.stderr)
+    row: dict[str, float] = {}
+    c = session.counters
+    state = session.start(parts, resume, device, instruments=False, upgrade=upgrade_checkpoint)
+    if state is not None:
         for schedule, schedule_state in zip(schedules, state.get("schedules") or [None] * len(schedules)):
             # a run extended to more epochs re-stretches its schedule from the iteration reached
-            load_schedule(schedule, schedule_state, int(state["counters"]["iteration"]))
-        it, spent, row = int(state["counters"]["iteration"]), float(state["counters"]["seconds"]), state["row"]
-        sums = dict(state["sums"])  # a mid-epoch stop keeps its partial epoch means
-        set_generator_state(rng, state["rng"]["numpy"])
-        set_rng_state(state["rng"]["global"])
-        if "log_rows" in state:
-            logger.truncate_rows(state["log_rows"])
-        else:  # checkpoints from before log_rows
-            logger.truncate_after(it)
+            load_schedule(schedule, schedule_state, int(c["frame"]))
+        row, sums = state["row"], dict(state["sums"])  # a mid-epoch stop keeps its partial epoch means
+        set_generator_state(rng, state["numpy_rng"])
+    start, spent = time.time(), float(c["seconds"])
+
+    def save() -> None:
+        c["seconds"] = spent + time.time() - start
+        session.save(parts, {"schedules": [s.state_dict() for s in schedules], "row": row, "sums": sums,
+                             "numpy_rng": generator_state(rng)})
+
     every = p.checkpoint_every_epochs * per_epoch
-    bar = tqdm(total=total, initial=min(it, total), unit="it", disable=not cfg.progress, dynamic_ncols=True,
-               desc="pretrain")
-    with StopRequest() as stop:  # a signal ends the epoch loop at the next batch; then save()
-        while it < total and not stop.requested:
-            for index in np.array_split(rng.permutation(anchors), per_epoch):
-                if it >= total or stop.requested:
-                    break
-                if hasattr(objective, "set_epoch"):
-                    objective.set_epoch(it / per_epoch)
-                batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
-                metrics = objective_step(objective, encoder, batch, optimizers, grad_clip=p.grad_clip,
-                                         precision=precision, name="pretrain/loss",
-                                         where=f"iteration {it}", run_dir=run_dir)
-                for schedule in schedules:
-                    schedule.step()
-                it += 1
-                bar.update(1)
-                for key, value in metrics.items():
-                    sums[key] = sums.get(key, 0.0) + value
-                if it % per_epoch == 0 or it == total:
-                    n = it % per_epoch or per_epoch
-                    row = {k: v / n for k, v in sums.items()}
-                    logger.log(
-                        "train", it, {"epoch": it / per_epoch, **row, "seconds": spent + time.time() - start}
-                    )
-                    bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
-                    sums = {}
-                    if every and it % every == 0 and it < total:
-                        save()
-    bar.close()
-    save()  # the end, or the point a signal stopped at
-    logger.close()
+    bar = session.open_bar("pretrain", total=total, unit="it")
+    try:
+        with session.stop as stop:  # a signal ends the epoch loop at the next batch; then save()
+            while c["frame"] < total and not stop.requested:
+                for index in np.array_split(rng.permutation(anchors), per_epoch):
+                    it = c["frame"]
+                    if it >= total or stop.requested:
+                        break
+                    if hasattr(objective, "set_epoch"):
+                        objective.set_epoch(it / per_epoch)
+                    batch = dataset.batch(index[: p.batch_size], stack, spacing, offset).to(device)
+                    metrics = objective_step(objective, encoder, batch, optimizers, grad_clip=p.grad_clip,
+                                             precision=precision, name="pretrain/loss",
+                                             where=f"iteration {it}", run_dir=run_dir)
+                    for schedule in schedules:
+                        schedule.step()
+                    session.add_frames(1)
+                    it += 1
+                    for key, value in metrics.items():
+                        sums[key] = sums.get(key, 0.0) + value
+                    if it % per_epoch == 0 or it == total:
+                        n = it % per_epoch or per_epoch
+                        row = {k: v / n for k, v in sums.items()}
+                        session.logger.log(
+                            "train", it, {"epoch": it / per_epoch, **row, "seconds": spent + time.time() - start}
+                        )
+                        bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
+                        sums = {}
+                        if every and it % every == 0 and it < total:
+                            save()
+        save()  # the end, or the point a signal stopped at
+    finally:
+        session.close()
+    it = c["frame"]
     if it < total:
         print(f"stopped at iteration {it}; continue with: visrep pretrain --resume {run_dir}")
         return {"stopped": True, "iterations": it}
@@ -260,9 +272,9 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
             sample = dataset.batch(
                 anchors[np.linspace(0, len(anchors) - 1, 6).astype(int)], stack, spacing, offset
             )
-            reconstruction_figure(
-                run_dir, sample.obs, objective.reconstruct(encoder.eval(), sample.obs.to(device))
-            )
+            with torch.no_grad():
+                recon = objective.reconstruct(encoder.eval(), sample.obs.to(device))
+            reconstruction_figure(run_dir, sample.obs, recon)
     return summary
 
 

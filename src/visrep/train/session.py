@@ -23,6 +23,7 @@ One set of rules for every paradigm (docs/ARCHITECTURE.md, "Loops"):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -66,13 +67,17 @@ class Session:
 
     # ------------------------------------------------------------------ start
     def start(self, agent: Any, resume: bool, map_location: torch.device | str = "cpu",
-              action_repeat: int = 1) -> dict | None:
+              action_repeat: int = 1, instruments: bool = True,
+              upgrade: Callable[[dict], dict] | None = None) -> dict | None:
         """Resume (returns the checkpoint's state, for the loop's extra parts) or start afresh; the
-        run's instruments are built and attached (``action_repeat``: the divergence guard's r_max)."""
-        self.instruments = Instruments.build(self.cfg, agent, action_repeat)
+        run's instruments are built and attached (``action_repeat``: the divergence guard's r_max;
+        ``instruments=False``: none, e.g. pretraining). ``upgrade``: turns a checkpoint of an older
+        layout into today's before it is read."""
+        if instruments:
+            self.instruments = Instruments.build(self.cfg, agent, action_repeat)
         state = None
         if resume:
-            state = self.restore(agent, map_location)
+            state = self.restore(agent, map_location, upgrade)
         elif self.cfg.init_from:  # cross-task transfer: start from another run's weights
             from visrep.transfer import init_from
 
@@ -80,12 +85,15 @@ class Session:
         self.instruments.start(self, agent, resumed=resume)
         return state
 
-    def restore(self, agent: Any, map_location: torch.device | str = "cpu") -> dict:
+    def restore(self, agent: Any, map_location: torch.device | str = "cpu",
+                upgrade: Callable[[dict], dict] | None = None) -> dict:
         found = checkpoint.load_newest_good(self.run_dir, map_location, warn=_warn)
         if found is None:
             raise CheckpointError(f"nothing to resume in {self.run_dir}: it has no checkpoint yet "
                                   "(start it again without --resume)")
         path, state = found
+        if upgrade is not None:
+            state = upgrade(state)
         with configured_hyperparameters(optimizers_of(agent)) as hyper:  # the config's lr, not the checkpoint's
             agent.load_state_dict(state["agent"])
         if hyper.changes:
@@ -150,11 +158,13 @@ class Session:
         return result
 
     # ------------------------------------------------------------------ progress and logging
-    def open_bar(self, desc: str = ""):
+    def open_bar(self, desc: str = "", total: int | None = None, unit: str = "frame"):
+        """The progress bar over the budget (``cfg.frames``, or ``total`` of ``unit``: pretraining's iterations)."""
         from tqdm import tqdm
 
         cfg = self.cfg
-        self.bar = tqdm(total=cfg.frames, initial=self.counters["frame"], unit="frame", unit_scale=True,
+        total = cfg.frames if total is None else total
+        self.bar = tqdm(total=total, initial=min(self.counters["frame"], total), unit=unit, unit_scale=True,
                         dynamic_ncols=True, disable=not cfg.progress, desc=desc or cfg.run_name or "train",
                         smoothing=0.05, mininterval=1.0)
         self._tick = (time.perf_counter(), self.counters["frame"])
