@@ -240,6 +240,46 @@ class MLPUpdate:
         return out[:n], out[n], out[n + 1], out[n + 2], out[n + 3]
 
     @torch.no_grad()
+    def update(self, agent, batch) -> dict[str, float]:
+        """SAC's ``update`` for ``agent`` (whose fast path this is): the same losses, order of steps and
+        random draws (the target's next-action noise, then the actor's) as the module path, the
+        gradients from ``torch.func``, fused Adam's kernel called directly (``accel.optim``)."""
+        from visrep.accel.optim import adam_step
+        from visrep.errors import check_finite
+
+        cfg, size = agent.cfg, len(batch)
+
+        def step(opt) -> None:  # SAC's clip rule (each optimizer on its own), then the fused kernel
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]
+                                                if p.requires_grad], cfg.grad_clip)
+            adam_step(opt)
+
+        actor_due, target_due = agent._cadence()
+        noise = torch.randn(size, agent.action_dim, device=agent.device)
+        grads, loss, q, target_q = self.critic(batch.obs, batch.action, batch.reward, batch.discount, batch.next_obs,
+                                               noise)
+        critic_loss = loss.item()
+        check_finite(critic_loss, "critic/loss", "a SAC update")
+        set_grads(self.critic_params, grads)
+        step(agent.critic_opt)
+        metrics = {"critic/loss": critic_loss, "critic/q": q.item(), "critic/target_q": target_q.item()}
+        if actor_due:
+            noise = torch.randn(size, agent.action_dim, device=agent.device)
+            actor_grads, alpha_grad, actor_loss, alpha_loss, entropy = self.actor_alpha(batch.obs, noise)
+            actor_value, alpha_value = actor_loss.item(), alpha_loss.item()
+            check_finite(actor_value, "actor/loss", "a SAC update")
+            check_finite(alpha_value, "alpha/loss", "a SAC update")
+            set_grads(self.actor_params, actor_grads)
+            step(agent.actor_opt)
+            agent.log_alpha.grad = alpha_grad
+            step(agent.alpha_opt)
+            metrics.update({"actor/loss": actor_value, "actor/entropy": entropy.item(),
+                            "alpha/value": agent.alpha.item(), "alpha/loss": alpha_value})
+        if target_due:
+            self.soft_update_critic(cfg.critic_tau)  # the identity encoder has no weights to average
+        return metrics
+
     def act(self, obs: Tensor, noise: Tensor | None) -> Tensor:
         """The policy's action for a (1, D) state in fp32 (the master weights): tanh(mean) for
         ``noise`` None, else the sample ``SquashedGaussianActor.sample`` draws from that noise."""

@@ -8,7 +8,6 @@ averaged over K and Q loss over M augmentations); Hansen et al. 2021 (SVEA, task
 from __future__ import annotations
 
 import copy
-import functools
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -211,7 +210,7 @@ class SAC:
         """Augment, encode once, critic (+ objective) step, actor/alpha on detached features, EMA targets."""
         batch = batch.to(self.device)
         if self.fast is not None:
-            return self._update_functional(batch, step)
+            return self.fast.update(self, batch)  # the same algorithm in accel/mlp_update.py
         actor_due, target_due = self._cadence()
         metrics, h = self._update_critic(batch)
         if actor_due:
@@ -219,38 +218,6 @@ class SAC:
         if target_due:
             soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
             soft_update_(self.encoder_target, self.encoder, self.cfg.encoder_tau)
-        return metrics
-
-    def _update_functional(self, batch: Batch, step: int) -> dict[str, float]:
-        """``update`` through ``accel.mlp_update``: the same losses, order of steps and random draws
-        (the target's next-action noise, then the actor's), gradients from ``torch.func``."""
-        from visrep.accel.mlp_update import set_grads
-
-        step_ = functools.partial(self._clip_and_step, fast=True)
-        cfg, fast, size = self.cfg, self.fast, len(batch)
-        actor_due, target_due = self._cadence()
-        noise = torch.randn(size, self.action_dim, device=self.device)
-        grads, loss, q, target_q = fast.critic(batch.obs, batch.action, batch.reward, batch.discount, batch.next_obs,
-                                               noise)
-        critic_loss = loss.item()
-        check_finite(critic_loss, "critic/loss", "a SAC update")
-        set_grads(fast.critic_params, grads)
-        step_([self.critic_opt])
-        metrics = {"critic/loss": critic_loss, "critic/q": q.item(), "critic/target_q": target_q.item()}
-        if actor_due:
-            noise = torch.randn(size, self.action_dim, device=self.device)
-            actor_grads, alpha_grad, actor_loss, alpha_loss, entropy = fast.actor_alpha(batch.obs, noise)
-            actor_value, alpha_value = actor_loss.item(), alpha_loss.item()
-            check_finite(actor_value, "actor/loss", "a SAC update")
-            check_finite(alpha_value, "alpha/loss", "a SAC update")
-            set_grads(fast.actor_params, actor_grads)
-            step_([self.actor_opt])
-            self.log_alpha.grad = alpha_grad
-            step_([self.alpha_opt])
-            metrics.update({"actor/loss": actor_value, "actor/entropy": entropy.item(),
-                            "alpha/value": self.alpha.item(), "alpha/loss": alpha_value})
-        if target_due:
-            fast.soft_update_critic(cfg.critic_tau)  # the identity encoder has no weights to average
         return metrics
 
     def _cadence(self) -> tuple[bool, bool]:
@@ -394,16 +361,13 @@ class SAC:
             q1, _ = self._q_net(self.critic, z, batch.action)
         return q1.cpu()
 
-    def _clip_and_step(self, optimizers: list, fast: bool = False) -> None:
-        """Clip (``grad_clip``) and step; ``fast``: fused Adam's kernel called directly (accel.optim, same values)."""
+    def _clip_and_step(self, optimizers: list) -> None:
+        """Clip (``grad_clip``, each optimizer on its own) and step: the micro-batched critic's end."""
         optimizers = [opt for opt in optimizers if opt is not None]
         if self.cfg.grad_clip > 0:
             clip_gradients(optimizers, self.cfg.grad_clip, "each")
         for opt in optimizers:
-            if fast:
-                accel.adam_step(opt)
-            else:
-                opt.step()
+            opt.step()
 
     # ------------------------------------------------------------------ persistence
     def parts(self) -> dict[str, nn.Module]:
