@@ -109,6 +109,42 @@ class SACConfig:
 optimizer_params = trainable_params  # the one definition lives in agents/step.py
 
 
+class CriticPasses:
+    """What the critic's forward passes leave for its step and metrics: the loss (summed over row
+    chunks), the first view's trunk features, Q1 per row, and on request the per-row squared TD errors
+    (SVEA's stream metrics) and the projected features (diagnostics); the last chunk's loss and
+    features (the joint step's, which runs one chunk)."""
+
+    def __init__(self, size: int):
+        self.size, self.loss_value = size, 0.0
+        self.hs: list[Tensor] = []
+        self.qs: list[Tensor] = []
+        self.squared: list[Tensor] = []
+        self.zs: list[Tensor] = []
+        self.last_loss: Tensor | None = None
+        self.last_z: Tensor | None = None
+
+    def add(self, loss: Tensor, h: Tensor, z: Tensor, q1: Tensor, squared: Tensor, keep_squared: bool,
+            keep_z: bool) -> None:
+        self.loss_value += loss.item()
+        self.hs.append(h.detach())
+        self.qs.append(q1.detach())
+        if keep_squared:
+            self.squared.append(squared.detach())
+        if keep_z:
+            self.zs.append(z.detach())
+        self.last_loss, self.last_z = loss, z
+
+    @property
+    def h(self) -> Tensor:
+        """The first view's trunk features (one chunk: no copy)."""
+        return (self.hs[0] if len(self.hs) == 1 else torch.cat(self.hs))[:self.size]
+
+    @property
+    def z_obs(self) -> Tensor:
+        return torch.cat(self.zs)[:self.size]
+
+
 class SAC:
     """Soft actor-critic with a critic-trained encoder. See ``update`` for the order of operations."""
 
@@ -207,14 +243,17 @@ class SAC:
         return action[0].float().cpu().numpy()
 
     def update(self, batch: Batch, step: int) -> dict[str, float]:
-        """Augment, encode once, critic (+ objective) step, actor/alpha on detached features, EMA targets."""
+        """One SAC update (Haarnoja et al. 2018, Alg. 1), its views as DrQ / RAD / SVEA configure them:
+        the TD target, the critic (+ objective) step that trains the encoder, the actor and temperature
+        on detached features, the targets' EMA."""
         batch = batch.to(self.device)
         if self.fast is not None:
             return self.fast.update(self, batch)  # the same algorithm in accel/mlp_update.py
         actor_due, target_due = self._cadence()
-        metrics, h = self._update_critic(batch)
+        target_q = self._target_q(batch)  # y = r + discount (min Q'(s', a') - alpha log pi(a'|s')), a' ~ pi
+        metrics, h = self._update_critic(batch, target_q)  # J_Q over the critic's views
         if actor_due:
-            metrics.update(self._update_actor_and_alpha(h.detach()))  # actor must not train the encoder
+            metrics.update(self._update_actor_and_alpha(h.detach()))  # J_pi, J(alpha): no gradient to the encoder
         if target_due:
             soft_update_(self.critic_target, self.critic, self.cfg.critic_tau)
             soft_update_(self.encoder_target, self.encoder, self.cfg.encoder_tau)
@@ -251,54 +290,68 @@ class SAC:
         return critic_views(obs, self.aug, self.cfg.m_q, self.svea_aug if self.cfg.svea else None,
                             (self.cfg.svea_alpha, self.cfg.svea_beta))
 
-    def _update_critic(self, batch: Batch) -> tuple[dict[str, float], Tensor]:
-        cfg, size = self.cfg, len(batch)
-        target_q = self._target_q(batch)
+    def _update_critic(self, batch: Batch, target_q: Tensor | None = None) -> tuple[dict[str, float], Tensor]:
+        """The critic loss J_Q = sum_v w_v * mean((Q1 - y)^2 + (Q2 - y)^2) over the critic's views (DrQ's M,
+        SVEA's two streams) and its step, alone or joint with the objective; returns its metrics and the
+        first view's trunk features (what the actor reads). ``target_q``: y (None: computed here first)."""
+        if target_q is None:
+            target_q = self._target_q(batch)
         obs, weights = self._critic_views(batch.obs)  # every view regresses on the same target
-        action, target = batch.action.repeat(len(weights), 1), target_q.repeat(len(weights), 1)
-        w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
         optimizers = [self.critic_opt, self.objective_opt]
         _zero_grad(optimizers)
-        hs, qs, sqs, zs, critic_loss, metrics = [], [], [], [], 0.0, {}
-        # row chunks accumulate the same gradient; with an objective the whole batch (all negatives)
-        for rows in accel.row_chunks(len(obs), cfg.micro_batch if self.objective is None else 0):
-            with torch.no_grad() if self.frozen else torch.enable_grad():
-                h, z = self._features(self.encoder, obs[rows])
-            q1, q2 = self._q_net(self.critic, z, action[rows])
-            loss = (w[rows] * ((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2)).sum() / size
-            critic_loss += loss.item()
-            hs.append(h.detach())
-            qs.append(q1.detach())
-            if cfg.svea:  # per-row squared TD errors of both heads, for svea_stream_metrics
-                sqs.append(((q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2).detach())
-            if cfg.diagnostics:
-                zs.append(z.detach())
-            if self.objective is None:
-                _backward(loss, "critic/loss")
-        if cfg.diagnostics:  # before the step: the critic and encoder that produced this loss
-            z_obs = torch.cat(zs)[:size]
-            metrics.update(self._feature_probe(z_obs, batch.action))
+        # the critic's own step backs each row chunk as it goes (micro_batch); a joint one waits for the objective
+        passes = self._critic_passes(obs, weights, batch.action, target_q, backward=self.objective is None)
+        metrics = self._feature_probe(passes.z_obs, batch.action) if self.cfg.diagnostics else {}  # before the step
         if self.objective is None:
             metrics.update(read_taps(optimizers))  # gradient taps: the critic's encoder gradient, before clipping
             metrics.update(self._critic_grad_norms())
             self._clip_and_step(optimizers)
-        else:  # the joint step: critic loss + aux_weight * objective loss, one backward (the pretrain step's shape)
-            check_finite(critic_loss, "critic/loss", "a SAC update")
-            diagnostics: dict[str, float] = {}
-            # the one-step view: a dynamics head (DeepMDP, DBC, sac_aux) reads r_t and o_{t+1} whatever n is
-            metrics = objective_step(self.objective, self.encoder, batch.transition(), optimizers, z=z[:size],
-                                     extra_loss=loss, weight=cfg.aux_weight, grad_clip=cfg.grad_clip,
-                                     clip_per_optimizer=True, precision=self.precision, name="critic/total_loss",
-                                     where="a SAC update",
-                                     before_step=lambda: diagnostics.update(self._critic_grad_norms()))
-            metrics.update(diagnostics)
-        metrics.update({"critic/loss": critic_loss, "critic/q": torch.cat(qs)[:size].mean().item(),
-                        "critic/target_q": target_q.mean().item()})
-        if cfg.svea:
-            metrics.update(svea_stream_metrics(torch.cat(qs), torch.cat(sqs), size))
-        if cfg.diagnostics:
-            metrics.update(batch_diagnostics(batch, target_q, z_obs.norm(dim=-1)))
-        return metrics, (hs[0] if len(hs) == 1 else torch.cat(hs))[:size]  # one chunk: no 20 MB copy
+        else:
+            metrics = self._joint_step(batch, passes, optimizers)
+        return metrics | self._critic_metrics(batch, passes, target_q), passes.h
+
+    def _critic_passes(self, obs: Tensor, weights: list[float], action: Tensor, target_q: Tensor,
+                       backward: bool) -> CriticPasses:
+        """J_Q's forward over the views in row chunks of ``micro_batch`` (one chunk with an objective: its
+        negatives are the whole batch), each chunk's loss backed at once when ``backward``; the chunks'
+        gradients add up to the whole batch's."""
+        size = len(target_q)
+        action, target = action.repeat(len(weights), 1), target_q.repeat(len(weights), 1)
+        w = torch.tensor(weights, device=self.device).repeat_interleave(size).unsqueeze(1)
+        out = CriticPasses(size)
+        for rows in accel.row_chunks(len(obs), self.cfg.micro_batch if self.objective is None else 0):
+            with torch.no_grad() if self.frozen else torch.enable_grad():
+                h, z = self._features(self.encoder, obs[rows])
+            q1, q2 = self._q_net(self.critic, z, action[rows])
+            squared = (q1 - target[rows]) ** 2 + (q2 - target[rows]) ** 2
+            loss = (w[rows] * squared).sum() / size
+            out.add(loss, h, z, q1, squared, keep_squared=self.cfg.svea, keep_z=self.cfg.diagnostics)
+            if backward:
+                _backward(loss, "critic/loss")
+        return out
+
+    def _joint_step(self, batch: Batch, passes: CriticPasses, optimizers: list) -> dict[str, float]:
+        """Critic loss + aux_weight * objective loss, one backward (the pretrain step's shape). The
+        objective reads the one-step view: a dynamics head (DeepMDP, DBC, sac_aux) sees r_t and o_{t+1}
+        whatever n is."""
+        check_finite(passes.loss_value, "critic/loss", "a SAC update")
+        diagnostics: dict[str, float] = {}
+        metrics = objective_step(self.objective, self.encoder, batch.transition(), optimizers,
+                                 z=passes.last_z[:len(batch)], extra_loss=passes.last_loss, weight=self.cfg.aux_weight,
+                                 grad_clip=self.cfg.grad_clip, clip_per_optimizer=True, precision=self.precision,
+                                 name="critic/total_loss", where="a SAC update",
+                                 before_step=lambda: diagnostics.update(self._critic_grad_norms()))
+        return metrics | diagnostics
+
+    def _critic_metrics(self, batch: Batch, passes: CriticPasses, target_q: Tensor) -> dict[str, float]:
+        size = len(batch)
+        metrics = {"critic/loss": passes.loss_value, "critic/q": torch.cat(passes.qs)[:size].mean().item(),
+                   "critic/target_q": target_q.mean().item()}
+        if self.cfg.svea:
+            metrics.update(svea_stream_metrics(torch.cat(passes.qs), torch.cat(passes.squared), size))
+        if self.cfg.diagnostics:
+            metrics.update(batch_diagnostics(batch, target_q, passes.z_obs.norm(dim=-1)))
+        return metrics
 
     @torch.no_grad()
     def _feature_probe(self, z: Tensor, action: Tensor) -> dict[str, float]:
