@@ -220,3 +220,11 @@ def test_sac_reports_the_oscillation_indicator_when_asked():
     assert "diagnostics/oscillation" not in first  # the first block of T = 2 updates is not complete yet
     assert second["diagnostics/oscillation"] >= 1.0 - 1e-6  # sum of norms >= norm of the sum
     assert "diagnostics/oscillation" not in tiny_agent().update(tiny_batch(), step=1)  # off by default
+
+
+def test_sac_with_an_objective_keeps_the_dr3_feature_probe_of_its_critic_step():
+    # the joint critic + objective step used to replace the critic step's metrics, dropping the probe
+    agent = tiny_agent(lambda encoder: make_deepmdp(DeepMDPConfig(), encoder, OBS_SHAPE, (2,)), diagnostics=True)
+    metrics = agent.update(tiny_batch(), step=1)
+    assert {"diagnostics/feature_dot", "diagnostics/feature_cos", "critic/total_loss"} <= set(metrics)
+    assert math.isfinite(metrics["diagnostics/feature_dot"])

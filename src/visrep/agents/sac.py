@@ -307,7 +307,7 @@ class SAC:
             metrics.update(self._critic_grad_norms())
             self._clip_and_step(optimizers)
         else:
-            metrics = self._joint_step(batch, passes, optimizers)
+            metrics |= self._joint_step(batch, passes, optimizers)  # the feature probe's columns kept
         return metrics | self._critic_metrics(batch, passes, target_q), passes.h
 
     def _critic_passes(self, obs: Tensor, weights: list[float], action: Tensor, target_q: Tensor,
