@@ -86,3 +86,61 @@ def test_import_visrep_stays_light():
     assert out.strip() == "[] ['train', 'load', 'make_env', 'evaluate']"
     with pytest.raises(AttributeError):
         visrep.no_such_function  # noqa: B018
+
+
+def test_registries_from_outside_the_package_train_end_to_end(tmp_path, registry_rows):
+    """``visrep.register_env / _encoder / _agent / _instrument`` from user code: the names become
+    config values, and ``visrep.train`` runs them (here: state SAC on a registered env, through a
+    registered encoder name, with a registered instrument counting rewards)."""
+    from dataclasses import dataclass
+
+    from visrep.agents.sac import SACConfig, make_sac
+    from visrep.encoders.identity import make_identity
+    from visrep.envs.fake import FakeConfig, make_fake
+    from visrep.objectives.vae import VAEConfig, make_vae
+    from visrep.train import instruments
+
+    @dataclass(frozen=True)
+    class ShortConfig(FakeConfig):
+        episode_steps: int = 25
+        from_pixels: bool = False
+        frame_stack: int = 1
+
+    @dataclass(frozen=True)
+    class MineConfig(SACConfig):
+        hidden_dim: int = 16
+
+    seen: list[float] = []
+
+    class Rewards(instruments.Instrument):
+        def observe_reward(self, reward):
+            seen.append(reward)
+
+    def rewards(cfg, agent, action_repeat):
+        return Rewards()
+
+    visrep.register_env("short_fake", ShortConfig, lambda cfg, seed: make_fake(cfg, seed))
+    visrep.register_encoder("passthrough", _identity_config(), make_identity)
+    visrep.register_agent("mine", MineConfig, make_sac)
+    visrep.register_objective("my_vae", VAEConfig, make_vae)
+    visrep.register_instrument(rewards)
+    try:
+        run = visrep.train("debug", "frames=100", "seed_frames=50", "eval_every_frames=100", "eval_episodes=1",
+                           "checkpoint_every_frames=100", "progress=false", env__name="short_fake",
+                           encoder__name="passthrough", agent__name="mine", agent__augment="none",
+                           agent__batch_size=16, runs_dir=str(tmp_path))
+    finally:
+        instruments.FACTORIES.remove(rewards)
+    assert run.config.env.name == "short_fake" and run.config.agent.hidden_dim == 16  # MineConfig's default
+    assert [r["frame"] for r in run.eval_rows()] == [0, 100] and len(seen) == 100
+    from visrep import registry
+
+    assert registry.factory("objective", "my_vae") is make_vae
+    with pytest.raises(Exception, match="unknown"):
+        visrep.train("debug", agent__name="not_registered", runs_dir=str(tmp_path))
+
+
+def _identity_config():
+    from visrep import registry
+
+    return registry.config_class("encoder", "identity")

@@ -6,12 +6,13 @@ Python API (``visrep.train``, ``visrep.load``, ``visrep.make_env``, ``visrep.eva
 
 __version__ = "0.1.0"
 
-__all__ = ["train", "load", "make_env", "evaluate"]
+__all__ = ["train", "load", "make_env", "evaluate", "register_agent", "register_objective", "register_encoder",
+           "register_env", "register_instrument"]
 
 
 def __getattr__(name: str):
-    """``visrep.train`` / ``load`` / ``make_env`` / ``evaluate`` (``visrep/api.py``), imported on first use
-    so that ``import visrep`` stays light."""
+    """``visrep.train`` / ``load`` / ``make_env`` / ``evaluate`` / ``register_*`` (``visrep/api.py``),
+    imported on first use so that ``import visrep`` stays light."""
     if name in __all__:
         from visrep import api
 

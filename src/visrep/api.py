@@ -1,4 +1,6 @@
-"""The Python API beside the CLI: ``visrep.train``, ``visrep.load``, ``visrep.make_env``, ``visrep.evaluate``.
+"""The Python API beside the CLI: ``visrep.train``, ``visrep.load``, ``visrep.make_env``, ``visrep.evaluate``,
+and the registries for code outside the package (``register_agent``, ``register_objective``,
+``register_encoder``, ``register_env``, ``register_instrument``).
 
 Each is the CLI's own code path (``visrep train`` / ``visrep eval``), callable from a notebook:
 
@@ -11,6 +13,12 @@ Each is the CLI's own code path (``visrep train`` / ``visrep eval``), callable f
 
 Overrides are the CLI's ``key=value`` items, given as strings (``"agent.batch_size=64"``) or as keywords,
 with ``__`` for the dot (``agent__batch_size=64``).
+
+A name registered here is a value of its config key from then on, in this process: after
+``visrep.register_agent("mine", MyConfig, make_mine)``, ``visrep.train("debug", agent__name="mine")``
+builds ``make_mine(cfg.agent, encoder, obs_shape, action_space, device, objective, precision=...,
+channels_last=...)``. The config class is a dataclass (its fields are the section's keys, checked like
+every other); the factories' signatures are the built-in ones' (docs/ARCHITECTURE.md, "A new agent").
 """
 
 from __future__ import annotations
@@ -131,3 +139,44 @@ def evaluate(policy, env, episodes: int = 10, seed: int = 0) -> dict:
     agent = policy.agent if isinstance(policy, Policy) else policy
     step = policy.step if isinstance(policy, Policy) else 0
     return run_evaluation(agent, env, episodes, seed, step)
+
+
+# ---------------------------------------------------------------------------- registries
+def register_agent(name: str, config_class: type, factory: Any) -> None:
+    """``agent.name=<name>``: ``factory(cfg.agent, encoder, obs_shape, action_space, device, objective,
+    **speed_options)`` -> an agent (``act``, ``update``, ``parts``, ``state_dict``, ``load_state_dict``).
+    A value-based agent declares ``value_keys`` on its config class to get the divergence guard."""
+    from visrep import registry
+
+    registry.register("agent", name, config_class, factory)
+
+
+def register_objective(name: str, config_class: type, factory: Any) -> None:
+    """``objective.name=<name>``: ``factory(cfg.objective, encoder, obs_shape, action_shape)`` -> an
+    ``objectives.base.Objective`` (``loss``, ``make_optimizer``, ``after_update``)."""
+    from visrep import registry
+
+    registry.register("objective", name, config_class, factory)
+
+
+def register_encoder(name: str, config_class: type, factory: Any) -> None:
+    """``encoder.name=<name>``: ``factory(cfg.encoder, obs_shape)`` -> an ``encoders.base.Encoder``."""
+    from visrep import registry
+
+    registry.register("encoder", name, config_class, factory)
+
+
+def register_env(name: str, config_class: type, factory: Any) -> None:
+    """``env.name=<name>``: ``factory(cfg.env, seed)`` -> a Gymnasium env (pixels as uint8 (C, H, W)
+    stacks or a state vector; ``info["frames"]`` the env frames an agent step took)."""
+    from visrep import registry
+
+    registry.register("env", name, config_class, factory)
+
+
+def register_instrument(factory: Any) -> Any:
+    """A study instrument on every run from now on (``train/instruments.py``): ``factory(cfg, agent,
+    action_repeat)`` -> an ``Instrument`` or None. Usable as a decorator."""
+    from visrep.train import instruments
+
+    return instruments.register(factory)
