@@ -282,3 +282,27 @@ def test_sac_state_bench_steady_window_and_budget_check():
     assert np.isnan(sac_state._steady(marks[:2], 2000))
     with pytest.raises(ValueError, match="--steps 1500 must be at least"):
         sac_state.run(steps=1500, seed_steps=1000)
+    # the per-episode median: 1000 / 4 s twice and 1000 / 10 s once -> 250 steps/s, whatever the slow one
+    assert sac_state._median_episode(marks, 1000) == pytest.approx(250.0)
+    assert np.isnan(sac_state._median_episode(marks[:1], 1000))
+    with pytest.raises(ValueError, match="--rounds 0"):
+        sac_state.run(steps=4000, seed_steps=1000, rounds=0)
+
+
+def test_sac_state_bench_rounds_alternate_the_order_and_take_the_median_ratio(monkeypatch):
+    from visrep.bench import sac_state
+
+    calls, ours, theirs = [], iter([100.0, 80.0, 120.0]), iter([40.0, 40.0, 30.0])
+
+    def fake(name, rates):
+        def bench(*args, **kwargs):
+            calls.append(name)
+            rate = next(rates)
+            return {"steps_per_s": rate, "steady_steps_per_s": rate, "median_episode_steps_per_s": rate}
+        return bench
+
+    monkeypatch.setattr(sac_state, "bench_visrep", fake("visrep", ours))
+    monkeypatch.setattr(sac_state, "bench_sb3", fake("sb3", theirs))
+    result = sac_state.run(steps=4000, seed_steps=1000, modules=False, rounds=3)
+    assert calls == ["visrep", "sb3", "sb3", "visrep", "visrep", "sb3"]  # ABBA: a drifting load falls on both
+    assert [r["ratio"] for r in result["rounds"]] == [2.5, 2.0, 4.0] and result["ratio"] == 2.5

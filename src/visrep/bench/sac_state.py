@@ -13,8 +13,14 @@ process, one after the other, at the same torch thread count:
   an optional extra (``pip install 'visrep[bench]'``); skipped with the reason when missing.
 
 Figures: steps/s over the whole run (``steps_per_s``; visrep's includes the one-off torch.compile,
-given as ``compile_s``) and over the steady part (``steady_steps_per_s``: from the end of the first
-episode after the seed steps to the end); ``ratio`` is the steady visrep / sb3 rate.
+given as ``compile_s``), over the steady part (``steady_steps_per_s``: from the end of the first
+episode after the seed steps to the end) and the median of the steady part's per-episode rates
+(``median_episode_steps_per_s``: a neighbour's burst on a shared machine moves one episode, not the
+figure); ``ratio`` is the steady visrep / sb3 rate.
+
+``--rounds N`` (N > 1) times visrep and SB3 N times each, alternating which goes first (ABBA...), so
+that a load that drifts over minutes falls on both; ``ratio`` is then the median of the rounds'
+ratios, each round's listed under ``rounds``. The module path runs once (the first round).
 """
 
 from __future__ import annotations
@@ -37,6 +43,15 @@ def _steady(marks: list[tuple[int, float]], start_step: int) -> float:
         return float("nan")
     (s0, t0), (s1, t1) = marks[0], marks[-1]
     return (s1 - s0) / (t1 - t0)
+
+
+def _median_episode(marks: list[tuple[int, float]], start_step: int) -> float:
+    """The median of the per-episode steps/s between consecutive marks at or after ``start_step``."""
+    import statistics
+
+    marks = [m for m in marks if m[0] >= start_step]
+    rates = [(s1 - s0) / (t1 - t0) for (s0, t0), (s1, t1) in zip(marks, marks[1:]) if t1 > t0]
+    return statistics.median(rates) if rates else float("nan")
 
 
 def bench_visrep(steps: int, seed_steps: int, seed: int, threads: int, overrides: tuple[str, ...] = (),
@@ -68,6 +83,7 @@ def bench_visrep(steps: int, seed_steps: int, seed: int, threads: int, overrides
         fast = getattr(trainer.agent, "fast", None)
         return {"steps_per_s": steps / seconds, "seconds": seconds,
                 "steady_steps_per_s": _steady(marks, seed_steps + EPISODE),
+                "median_episode_steps_per_s": _median_episode(marks, seed_steps + EPISODE),
                 "update_path": fast.path if fast is not None else "modules",
                 "mlp_precision": fast.precision_name if fast is not None else "fp32",
                 "compile_s": round(fast.compile_seconds, 2) if fast is not None else 0.0}
@@ -105,28 +121,51 @@ def bench_sb3(steps: int, seed_steps: int, seed: int, threads: int, flush_denorm
     seconds = time.perf_counter() - start
     env.close()
     return {"steps_per_s": steps / seconds, "seconds": seconds,
-            "steady_steps_per_s": _steady(marks, seed_steps + EPISODE), "version": stable_baselines3.__version__,
-            "flush_denormal": flush_denormal}
+            "steady_steps_per_s": _steady(marks, seed_steps + EPISODE),
+            "median_episode_steps_per_s": _median_episode(marks, seed_steps + EPISODE),
+            "version": stable_baselines3.__version__, "flush_denormal": flush_denormal}
 
 
 def run(steps: int = 6000, seed_steps: int = 1000, threads: int = 1, sb3: bool = True, modules: bool = True,
-        seed: int = 0, sb3_flush_denormal: bool = False, preset: str = PRESET) -> dict[str, Any]:
-    """All contenders, one after the other, as one JSON-ready dict. ``preset``: a state-SAC preset with
-    1,000-step episodes at action repeat 1 (``dmc/<task>-state-sac``)."""
+        seed: int = 0, sb3_flush_denormal: bool = False, preset: str = PRESET, rounds: int = 1) -> dict[str, Any]:
+    """All contenders as one JSON-ready dict. ``preset``: a state-SAC preset with 1,000-step episodes at
+    action repeat 1 (``dmc/<task>-state-sac``); ``rounds``: see the module docstring."""
+    import statistics
+
     if steps < seed_steps + 3 * EPISODE:
         raise ValueError(f"--steps {steps} must be at least --seed-steps + {3 * EPISODE} for a steady window")
-    result: dict[str, Any] = {"preset": preset, "steps": steps,
-                              "seed_steps": seed_steps, "torch_threads": threads, "torch": torch.__version__}
-    result["visrep"] = bench_visrep(steps, seed_steps, seed, threads, preset=preset)
+    if rounds < 1:
+        raise ValueError(f"--rounds {rounds} must be >= 1")
+    result: dict[str, Any] = {"preset": preset, "steps": steps, "seed_steps": seed_steps, "torch_threads": threads,
+                              "torch": torch.__version__, "rounds_run": rounds}
+    ours = lambda: bench_visrep(steps, seed_steps, seed, threads, preset=preset)  # noqa: E731
+    theirs = lambda: bench_sb3(steps, seed_steps, seed, threads, preset=preset)  # noqa: E731
+    result["visrep"] = ours()
     if modules:
         result["visrep_modules"] = bench_visrep(steps, seed_steps, seed, threads, ("agent.update_path=modules",
                                                                                     "agent.mlp_precision=fp32"), preset)
         result["speedup_vs_modules"] = (result["visrep"]["steady_steps_per_s"]
                                         / result["visrep_modules"]["steady_steps_per_s"])
-    result["sb3"] = bench_sb3(steps, seed_steps, seed, threads, preset=preset) if sb3 else {"skipped": "disabled"}
+    result["sb3"] = theirs() if sb3 else {"skipped": "disabled"}
     if sb3 and sb3_flush_denormal:  # the same SB3 with visrep's denormal setting, to separate the two gains
         result["sb3_flush_denormal"] = bench_sb3(steps, seed_steps, seed, threads, True, preset)
-    if "steady_steps_per_s" in result["sb3"]:
-        result["ratio"] = result["visrep"]["steady_steps_per_s"] / result["sb3"]["steady_steps_per_s"]
-        result["ratio_including_compile"] = result["visrep"]["steps_per_s"] / result["sb3"]["steps_per_s"]
+    if "steady_steps_per_s" not in result["sb3"]:
+        return result
+    pairs = [(result["visrep"], result["sb3"])]
+    for r in range(1, rounds):  # round 1 runs SB3 first, round 2 visrep first, ...
+        if r % 2:
+            b = theirs()
+            pairs.append((ours(), b))
+        else:
+            a = ours()
+            pairs.append((a, theirs()))
+    ratios = [a["steady_steps_per_s"] / b["steady_steps_per_s"] for a, b in pairs]
+    episode_ratios = [a["median_episode_steps_per_s"] / b["median_episode_steps_per_s"] for a, b in pairs]
+    result["ratio"] = statistics.median(ratios)
+    result["ratio_median_episode"] = statistics.median(episode_ratios)
+    result["ratio_including_compile"] = result["visrep"]["steps_per_s"] / result["sb3"]["steps_per_s"]
+    if rounds > 1:
+        result["rounds"] = [{"visrep_steady": a["steady_steps_per_s"], "sb3_steady": b["steady_steps_per_s"],
+                             "ratio": ra, "ratio_median_episode": re}
+                            for (a, b), ra, re in zip(pairs, ratios, episode_ratios)]
     return result

@@ -32,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-sb3", action="store_true", help="ppo: skip stable-baselines3")
     parser.add_argument("--paper", action="store_true", help="heavy: add the full-width paper-scale paths (minutes)")
     parser.add_argument("--only", default="", help="heavy: comma-separated path labels to time")
-    parser.add_argument("--rounds", type=int, default=3, help="heavy: timed rounds per path and setting")
+    parser.add_argument("--rounds", type=int, default=None,
+                        help="heavy: timed rounds per path and setting (3); sac-state: visrep / SB3 pairs, "
+                             "alternating which goes first, the ratio their median (1)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -50,13 +52,13 @@ def main(args: argparse.Namespace) -> int:
         result = registry.resolve(BENCHES["vizdoom"])(args.batch_size, args.repeats, args.steps or 512)
     elif args.which == "heavy":  # quarter-width ResNet-18 SAC / AIC / DQN / BYOL at their presets' settings
         only = tuple(x for x in args.only.split(",") if x)
-        result = registry.resolve(BENCHES["heavy"])(min(args.repeats, 5), args.rounds, args.paper, only,
+        result = registry.resolve(BENCHES["heavy"])(min(args.repeats, 5), args.rounds or 3, args.paper, only,
                                                     threads=args.threads)
     elif args.which == "sac-state":  # visrep vs stable-baselines3 state SAC, whole loops: minutes
         result = registry.resolve(BENCHES["sac-state"])(args.steps or 6000, args.seed_steps, args.threads,
                                                         not args.no_sb3, not args.no_modules,
                                                         sb3_flush_denormal=args.sb3_flush_denormal,
-                                                        preset=args.preset)
+                                                        preset=args.preset, rounds=args.rounds or 1)
     else:
         result = registry.resolve(BENCHES[args.which])(args.steps or 512, 0, not args.no_sb3)
     if args.json:
