@@ -359,3 +359,26 @@ def test_ray_sweep_survives_losing_a_node_mid_trial(tmp_path):
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["node_killed"] and result["all_identical"] and result["exit_code"] == 0, result
     assert any(a >= 2 for a in result["attempts"].values()), result  # the lost trial ran again
+
+
+def test_sigterm_to_a_background_sweep_stops_it_as_ctrl_c_does(tmp_path):
+    # started as a background shell starts it (SIGINT ignored); SIGTERM to the scheduler: the running
+    # trial checkpoints, is recorded as interrupted (not failed, not retried), and the sweep exits
+    import signal as sig
+    import time
+
+    out = tmp_path / "sweep"
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([sys.executable, "-m", "visrep.cli", "sweep", "debug", "--seeds", "1", "frames=3000",
+                             "checkpoint_every_frames=500", "--out", str(out), "--workers", "1"],
+                            env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: sig.signal(sig.SIGINT, sig.SIG_IGN))
+    deadline = time.time() + 240
+    while time.time() < deadline and not list((out / "debug" / "seed1").glob("checkpoints/*.pt")):
+        time.sleep(0.5)
+    assert list((out / "debug" / "seed1").glob("checkpoints/*.pt")), "the trial never checkpointed"
+    proc.send_signal(sig.SIGTERM)
+    _, err = proc.communicate(timeout=240)
+    trial = json.loads((out / "sweep.json").read_text())["trials"][0]
+    assert trial["status"] == "interrupted", (trial, err[-500:])
+    assert proc.returncode != 0 or "interrupted" in err

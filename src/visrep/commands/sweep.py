@@ -217,6 +217,7 @@ def run_local(sweep_dir: Path, manifest: dict, todo: list[tuple[dict, str]], wor
         trial["retries_left"] = policy.retries
     running: dict[str, tuple[Any, dict]] = {}
     waiting_for_space = False
+    handlers = _stop_on_signals()  # SIGTERM as SIGINT, and SIGINT even where a background shell ignored it
     try:
         while queue or running:
             ready = [item for item in queue if item[2] <= time.time()]
@@ -258,6 +259,25 @@ def run_local(sweep_dir: Path, manifest: dict, todo: list[tuple[dict, str]], wor
             record_exit(trial, proc.wait(), sweep.log_path(sweep_dir, trial), sweep_dir, Policy(0, 0, True))
         write()
         raise
+    finally:
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+
+
+def _stop_on_signals() -> dict:
+    """Make SIGTERM (``kill``, a job scheduler, systemd) stop the sweep as Ctrl-C does, and SIGINT do so
+    even when the sweep was started from a background shell (which sets SIGINT to ignored): the
+    scheduler asks its workers to checkpoint and records them as interrupted. Returns the previous
+    handlers (none outside the main thread, where signals cannot be set)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    return {signum: signal.signal(signum, interrupt) for signum in (signal.SIGTERM, signal.SIGINT)}
 
 
 # ---------------------------------------------------------------------------- Ray
