@@ -286,19 +286,8 @@ def test_pretrain_cosine_adamw_resume_equals_an_uninterrupted_run(tmp_path):
     from visrep.log import read_csv
     from visrep.train.pretrain import pretrain
 
-    torch.set_num_threads(1)
-    rng = np.random.default_rng(2)
-    writer = DatasetWriter({"frame_skip": 1, "frame_stack": 2})
-    writer.add_episode(rng.integers(0, 255, (10, 1, 96, 96), dtype=np.uint8),
-                       rng.random((10, 3)).astype(np.float32), np.zeros(10, np.float32))
-    data = writer.dataset().save(tmp_path / "d.npz")
-    cfg = config.from_dict({
-        "encoder": {"name": "conv6", "channels": [4, 4, 4, 4, 4, 4], "final_relu": False},
-        "objective": {"name": "vae", "beta_anneal_epochs": 3},
-        "pretrain": {"dataset": str(data), "epochs": 4, "batch_size": 4, "checkpoint_every_epochs": 2,
-                     "figures": False, "optimizer": "adamw", "weight_decay": 0.05, "schedule": "cosine",
-                     "warmup_epochs": 1, "lr": 1e-3},
-        "progress": False, "tensorboard": False, "seed": 3})
+    cfg = _tiny_vae(_one_episode(tmp_path, seed=2), 3, {"beta_anneal_epochs": 3}, optimizer="adamw",
+                    weight_decay=0.05, schedule="cosine", warmup_epochs=1, lr=1e-3)
     straight = tmp_path / "straight"
     straight.mkdir()
     pretrain(cfg, straight)  # 8 iterations, checkpoints at 4 and 8
@@ -328,18 +317,7 @@ def test_a_pretrain_checkpoint_of_the_layout_before_session_still_resumes(tmp_pa
     from visrep.log import read_csv
     from visrep.train.pretrain import pretrain
 
-    torch.set_num_threads(1)
-    rng = np.random.default_rng(4)
-    writer = DatasetWriter({"frame_skip": 1, "frame_stack": 2})
-    writer.add_episode(rng.integers(0, 255, (10, 1, 96, 96), dtype=np.uint8),
-                       rng.random((10, 3)).astype(np.float32), np.zeros(10, np.float32))
-    data = writer.dataset().save(tmp_path / "d.npz")
-    cfg = config.from_dict({
-        "encoder": {"name": "conv6", "channels": [4, 4, 4, 4, 4, 4], "final_relu": False},
-        "objective": {"name": "vae"},
-        "pretrain": {"dataset": str(data), "epochs": 4, "batch_size": 4, "checkpoint_every_epochs": 2,
-                     "figures": False},
-        "progress": False, "tensorboard": False, "seed": 5})
+    cfg = _tiny_vae(_one_episode(tmp_path, seed=4), 5)
     straight, parted = tmp_path / "straight", tmp_path / "parted"
     straight.mkdir()
     pretrain(cfg, straight)
@@ -357,3 +335,23 @@ def test_a_pretrain_checkpoint_of_the_layout_before_session_still_resumes(tmp_pa
     strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(d / "train.csv")]
              for d in (straight, parted)]
     assert strip[0] == strip[1]
+
+
+def _one_episode(tmp_path, seed: int):
+    """A 10-frame single-episode dataset of 96 x 96 noise (frame skip 1, stack 2); one torch thread."""
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(seed)
+    writer = DatasetWriter({"frame_skip": 1, "frame_stack": 2})
+    writer.add_episode(rng.integers(0, 255, (10, 1, 96, 96), dtype=np.uint8),
+                       rng.random((10, 3)).astype(np.float32), np.zeros(10, np.float32))
+    return writer.dataset().save(tmp_path / "d.npz")
+
+
+def _tiny_vae(data, seed: int, objective: dict | None = None, **pretrain):
+    """A 4-channel conv6 VAE pretraining config: 4 epochs of batch 4, checkpoints every 2 epochs."""
+    return config.from_dict({
+        "encoder": {"name": "conv6", "channels": [4, 4, 4, 4, 4, 4], "final_relu": False},
+        "objective": {"name": "vae", **(objective or {})},
+        "pretrain": {"dataset": str(data), "epochs": 4, "batch_size": 4, "checkpoint_every_epochs": 2,
+                     "figures": False, **pretrain},
+        "progress": False, "tensorboard": False, "seed": seed})
