@@ -320,6 +320,20 @@ def test_status_prints_the_live_table_from_the_manifest(tmp_path, capsys):
     assert "sweep.json not found" in capsys.readouterr().err
 
 
+def test_status_eta_of_a_running_trial_is_its_attempts_wall_clock_rate(tmp_path):
+    # 500 frames in the attempt's 600 s (evaluations and updates included): 500 more take 10 min, whatever
+    # the env-speed fps column of its train rows says
+    import time
+
+    trials = sweep.expand_grid(["debug"], [1], [])
+    trials[0].update(status="running", frames=1000, attempts=1, started=time.time() - 600, from_frame=0)
+    sweep.write_manifest(tmp_path, {"version": 1, "command": [], "trials": trials})
+    run = tmp_path / "debug" / "seed1"
+    run.mkdir(parents=True)
+    (run / "train.csv").write_text("frame,fps\n250,500\n500,500\n")
+    assert sweep_command.status_rows(tmp_path)[0]["ETA"] == "10 min"
+
+
 def test_the_disk_estimate_bounds_the_replay_a_trial_keeps():
     cfg = config.load("debug", ["frames=1500", "replay.capacity=5000"])
     need = sweep.expected_disk(cfg.replace(keep_replays=1))

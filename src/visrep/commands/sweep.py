@@ -461,7 +461,12 @@ def status_rows(sweep_dir: Path) -> list[dict[str, str]]:
         run_dir = Path(sweep_dir) / trial["id"]
         frame, total = sweep.current_frame(run_dir), int(trial.get("frames", 0) or 0)
         eta, last = "", ""
-        if (run_dir / "train.csv").is_file() and trial["status"] in ("running", "pending", "interrupted"):
+        if trial["status"] == "running" and trial.get("started") and frame > int(trial.get("from_frame", 0) or 0):
+            # the attempt's own wall-clock rate: updates, evaluations and stages included (a train row's fps
+            # is the env's speed between two rows, which an alternating run's collection stages overstate)
+            fps = (frame - int(trial.get("from_frame", 0) or 0)) / max(time.time() - float(trial["started"]), 1e-6)
+            eta = f"{(total - frame) / fps / 60:.0f} min" if total > frame else ""
+        elif (run_dir / "train.csv").is_file() and trial["status"] in ("running", "pending", "interrupted"):
             speeds = [float(r["fps"]) for r in read_csv(run_dir / "train.csv")[-5:] if r.get("fps") not in (None, "")]
             fps = sum(speeds) / len(speeds) if speeds else 0.0
             eta = f"{(total - frame) / fps / 60:.0f} min" if fps > 0 and total > frame else ""
