@@ -237,8 +237,8 @@ def test_byol_pretrain_resume_is_bit_exact_with_its_target(fake_demos, tmp_path)
     pretrain(cfg(4), straight)
     pretrain(cfg(2), parted)
     assert pretrain(cfg(4), parted, resume=True)["iterations"] == 16
-    a = torch.load(checkpoint.latest(straight), weights_only=True)
-    b = torch.load(checkpoint.latest(parted), weights_only=True)
+    a = torch.load(checkpoint.latest(straight), weights_only=True)["agent"]  # Session's layout
+    b = torch.load(checkpoint.latest(parted), weights_only=True)["agent"]
     target_keys = [k for k in a["objective"] if k.startswith("target_encoder.")]
     assert target_keys  # the EMA target is part of the saved state
     for part in ("encoder", "objective"):
