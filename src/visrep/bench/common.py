@@ -17,9 +17,10 @@ def pixel_batch(batch_size: int, obs_shape: tuple, action_dim: int, seed: int = 
                  next_obs=obs[1:])
 
 
-def rate(step, repeats: int, rounds: int, between=None) -> float:
+def rate(step, repeats: int, rounds: int, between=None, record: list | None = None) -> float:
     """Calls per second of ``step(i)``: the best of ``rounds`` timings of ``repeats`` calls, after one
-    warm-up call; ``between()`` runs before each round (a matmul-peak round under the same load)."""
+    warm-up call; ``between()`` runs before each round (a matmul-peak round under the same load);
+    ``record``, if given, receives every round's calls/s (the spread the best is taken from)."""
     import time
 
     step(0)
@@ -30,6 +31,9 @@ def rate(step, repeats: int, rounds: int, between=None) -> float:
         start = time.perf_counter()
         for i in range(repeats):
             step(i)
-        best = max(best, repeats / (time.perf_counter() - start))
+        speed = repeats / (time.perf_counter() - start)
+        best = max(best, speed)
+        if record is not None:
+            record.append(speed)
     return best
 

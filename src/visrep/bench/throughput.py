@@ -68,20 +68,11 @@ def update_speed(precision: str, channels_last: bool, batch_size: int, repeats: 
     ``between()``, if given, runs before each round: the bench times a matmul-peak round there, so
     the update and the peak it is compared with are measured interleaved, under the same load.
     ``record``, if given, receives every round's updates/s (the spread the best is taken from)."""
+    from visrep.bench.common import rate
+
     agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
-    agent.update(batch, 1)  # warm-up: allocator, oneDNN kernel selection
-    best = 0.0
-    for _ in range(rounds):
-        if between is not None:
-            between()
-        start = time.perf_counter()
-        for step in range(repeats):
-            agent.update(batch, step)
-        speed = repeats / (time.perf_counter() - start)
-        best = max(best, speed)
-        if record is not None:
-            record.append(speed)
-    return best
+    # the first call warms up the allocator and oneDNN's kernel selection
+    return rate(lambda step: agent.update(batch, step), repeats, rounds, between, record)
 
 
 def update_flops(batch_size: int) -> float:
