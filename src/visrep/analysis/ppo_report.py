@@ -2,8 +2,8 @@
 
 - ``parameter_table``: total vs trainable parameters per part (the study's "88% fewer" claim).
 - ``memory_table``: measured rollout bytes storing frames vs frozen features (the study's Sec. 2.1).
-- ``best_agent_table``: each run's ``best.pt`` evaluated over 100 consecutive episodes without
-  exploration noise on the raw env reward (the study's Tables 1-2 shape).
+- the best-agent tables (``study_tables``): each run's ``best.pt`` (``train/best.evaluate_best``) over
+  100 consecutive episodes without exploration noise on the raw env reward (the study's Tables 1-2).
 
 ``assemble`` puts them together from rebuilt runs and evaluated best agents; the rebuilding and the
 evaluation are ``train/best.py`` (``visrep report RUN_DIRS --best-agent 100``, or

@@ -188,10 +188,6 @@ class Instruments(Instrument):
     def build(cls, cfg: Any, agent: Any, action_repeat: int = 1) -> Instruments:
         return cls([inst for factory in FACTORIES if (inst := factory(cfg, agent, action_repeat)) is not None])
 
-    def find(self, kind: type) -> Any:
-        """The member of this class, or None."""
-        return next((m for m in self.members if isinstance(m, kind)), None)
-
     def start(self, session: Any, agent: Any, resumed: bool) -> None:
         for m in self.members:
             m.start(session, agent, resumed)
