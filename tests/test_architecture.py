@@ -22,6 +22,8 @@ RULES = {  # docs/ARCHITECTURE.md's "must not import" column
     "objectives": ("visrep.agents", "visrep.data", "visrep.envs", "visrep.log"),
     "agents": ("visrep.envs", "visrep.data", "visrep.log", "visrep.analysis", "visrep.train", "visrep.oscillation"),
     "taps.py": ("visrep",),
+    "step.py": ("visrep.agents", "visrep.objectives", "visrep.train", "visrep.analysis", "visrep.envs", "visrep.data",
+                "visrep.log"),  # the one guarded step, shared by agents and objectives
     "analysis": ("visrep.train", "visrep.commands"),  # analyses read results; rebuilding a run is train/'s
     "train": ("visrep.commands",),
     "sweep.py": ("visrep.commands",),

@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from visrep import config, rundir, taps
-from visrep.agents.step import guarded_step
+from visrep.step import guarded_step
 from visrep.train import instruments, off_policy
 
 FAST = ["progress=false", "tensorboard=false"]

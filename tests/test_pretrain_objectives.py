@@ -279,6 +279,25 @@ def test_objective_step_guards_before_backward_and_clips():
     assert metrics["loss"] == pytest.approx(critic.item() + 0.5 * metrics["scaled/loss"], rel=1e-6)
 
 
+def test_objective_step_is_the_one_guarded_step_and_trains_only_its_optimizers(monkeypatch):
+    from visrep import step as step_module
+    from visrep.objectives import step as objective_step_module
+
+    calls = []
+    real = step_module.guarded_step
+    monkeypatch.setattr(objective_step_module, "guarded_step",
+                        lambda *a, **k: calls.append(k.get("clip")) or real(*a, **k))
+    batch = Batch(torch.ones(2, 3), torch.zeros(2, 1), torch.zeros(2, 1), torch.ones(2, 1), torch.ones(2, 3))
+    encoder, bystander = torch.nn.Linear(3, 2), torch.nn.Linear(2, 1)
+    opt = torch.optim.SGD(encoder.parameters(), lr=0.1)
+    extra = bystander(encoder(batch.obs)).sum()  # a caller's loss that also reaches a module nobody steps
+    objective_step_module.objective_step(_Scaled(1.0), encoder, batch, [opt], extra_loss=extra,
+                                         clip_per_optimizer=True, grad_clip=1.0)
+    assert calls == ["each"]  # through visrep/step.guarded_step, SAC's per-optimizer clipping passed on
+    assert all(p.grad is not None for p in encoder.parameters())
+    assert all(p.grad is None for p in bystander.parameters())  # backward on the optimizers' own params
+
+
 def test_pretrain_cosine_adamw_resume_equals_an_uninterrupted_run(tmp_path):
     import shutil
 

@@ -1,7 +1,7 @@
 """Gradient taps: how a study instrument looks at a gradient without the agent knowing it.
 
 ``tap_gradient(param, fn)`` registers ``fn``; every optimizer step that trains ``param`` calls it
-between backward and clipping (``agents/step.guarded_step`` and ``objectives/step.objective_step``
+between backward and clipping (``visrep/step.guarded_step`` and ``objectives/step.objective_step``
 do, and so does the one agent step that accumulates several backward passes first: SAC's critic
 with ``micro_batch``). ``fn(param)`` returns metrics (``{}`` when it has nothing to say yet); the step
 returns them with its own, so they reach the update's metrics and the loop's rows. A tap reads, it

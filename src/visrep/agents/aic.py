@@ -21,9 +21,9 @@ from torch import Tensor, nn
 from visrep.agents import aic_representation
 from visrep.agents.aic_representation import AICRepresentation, HoldsRepresentation
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, actor_alpha_losses, adam, evaluating
-from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_td_target, soft_update_
 from visrep.errors import ConfigError, check_sizes
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 

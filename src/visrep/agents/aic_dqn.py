@@ -27,9 +27,9 @@ from visrep.agents import aic_representation
 from visrep.agents.aic_representation import AICRepresentation, HoldsRepresentation
 from visrep.agents.dqn import DQNConfig, QHead, dqn_target, epsilon_at, explore
 from visrep.agents.networks import adam, evaluating
-from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_update_
 from visrep.errors import ConfigError
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 

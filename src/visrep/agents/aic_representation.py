@@ -24,10 +24,10 @@ from torch import Tensor, nn
 
 from visrep import accel
 from visrep.agents.networks import adam
-from visrep.agents.step import guarded_step
 from visrep.encoders.adaptor import MomentumAdaptorEncoder, momentum_source_weight
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_sizes
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 

@@ -28,10 +28,10 @@ from visrep.agents.augmentation import (
     repeat,
 )
 from visrep.agents.networks import adam, evaluating, mlp
-from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_sizes
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 

@@ -18,10 +18,10 @@ from torch import Tensor, nn
 from visrep import accel
 from visrep.agents.augmentation import AGENT_AUGMENTS, agent_augment
 from visrep.agents.networks import TwinQ, adam, evaluating, mlp
-from visrep.agents.step import guarded_step
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import check_sizes
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 

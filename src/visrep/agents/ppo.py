@@ -27,10 +27,10 @@ from visrep.agents.ppo_parts import (  # noqa: F401  (beta_*, clipped_surrogate:
     normalized_advantage,
     ppo_loss,
 )
-from visrep.agents.step import guarded_step
 from visrep.agents.targets import gae
 from visrep.encoders.pretrained import encoder_frozen
 from visrep.errors import check_sizes
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 

@@ -27,11 +27,11 @@ from visrep.agents.augmentation import (  # noqa: F401 - AGENT_AUGMENTS, agent_a
 )
 from visrep.agents.diagnostics import batch_diagnostics, feature_probe, grad_norm  # noqa: F401 - re-exported
 from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluating
-from visrep.agents.step import clip_gradients, guarded_step, trainable_params
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
 from visrep.objectives.step import objective_step
+from visrep.step import clip_gradients, guarded_step, trainable_params
 from visrep.taps import read_taps
 from visrep.types import Batch
 from visrep.utils import autocast
@@ -106,7 +106,7 @@ class SACConfig:
         check_target_augment(self)
 
 
-optimizer_params = trainable_params  # the one definition lives in agents/step.py
+optimizer_params = trainable_params  # the one definition lives in visrep/step.py
 
 
 class CriticPasses:

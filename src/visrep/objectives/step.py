@@ -1,9 +1,10 @@
 """``objective_step``: one gradient step of an objective, the step every objective loop shares.
 
-Zero the gradients, the objective's loss on the raw batch (it builds its own views), the one
-non-finite guard (``visrep.errors.check_losses`` -> ``check_finite``) *before* backward, so no NaN
-gradient reaches a weight, backward, optional gradient-norm clipping, step, ``after_update`` (e.g. a
-momentum encoder's EMA). ``visrep pretrain`` calls it; a joint agent's critic step is the same
+The objective's loss on the raw batch (it builds its own views), every term checked finite
+(``visrep.errors.check_losses``) *before* backward, so no NaN gradient reaches a weight, then the one
+guarded step every agent takes (``visrep/step.guarded_step``: zero, backward on the optimizers' own
+parameters, the gradient taps, optional clipping, step), then ``after_update`` (e.g. a momentum
+encoder's EMA). ``visrep pretrain`` calls it; a joint agent's critic step is the same
 sequence with its critic loss added (``extra_loss``).
 """
 
@@ -17,7 +18,7 @@ from torch import Tensor, nn
 
 from visrep.errors import check_losses
 from visrep.objectives.base import Objective
-from visrep.taps import read_taps
+from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
 
@@ -40,26 +41,14 @@ def objective_step(objective: Objective, encoder: nn.Module, batch: Batch,
     ``precision="bf16"`` on the batch's device. Returns ``{name: loss, **objective metrics}``;
     raises ``NonFiniteLoss`` naming ``where`` (and ``run_dir``'s checkpoints) on a NaN / inf loss.
     """
-    optimizers = [opt for opt in optimizers if opt is not None]
-    for opt in optimizers:
-        opt.zero_grad(set_to_none=True)
     with autocast(batch.obs.device, precision):
         objective_loss, metrics = objective.loss(encoder, batch, z=z)
     loss = objective_loss if weight == 1.0 else weight * objective_loss
     if extra_loss is not None:
         loss = extra_loss + loss
     metrics = {name: loss.item(), **metrics}
-    check_losses(metrics, where, run_dir)
-    loss.backward()
-    metrics.update(read_taps(optimizers))  # a study instrument's gradient taps (agents/step.py)
-    if before_step is not None:
-        before_step()
-    if grad_clip > 0:
-        groups = [[opt] for opt in optimizers] if clip_per_optimizer else [optimizers]
-        for group in groups:
-            params = [p for opt in group for param_group in opt.param_groups for p in param_group["params"]]
-            torch.nn.utils.clip_grad_norm_(params, grad_clip)
-    for opt in optimizers:
-        opt.step()
+    check_losses(metrics, where, run_dir)  # every term, naming the run's checkpoints
+    metrics.update(guarded_step(list(optimizers), loss, name, where, grad_clip, before_step=before_step,
+                                clip="each" if clip_per_optimizer else "all"))
     objective.after_update(encoder)
     return metrics

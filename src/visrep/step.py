@@ -1,7 +1,9 @@
 """The guarded optimizer step: finite check, zero, backward, (a look at the gradients), clip, step.
 
-One function so that every agent reads a non-finite loss the same way (before ``backward``: no
-non-finite gradient ever lands) and clips the same parameters it steps.
+One function so that every agent and every objective (``objectives/step.objective_step``) reads a
+non-finite loss the same way (before ``backward``: no non-finite gradient ever lands) and clips the
+same parameters it steps. It lives beside ``taps.py``, outside ``agents/`` and ``objectives/``, so
+that both can import it; it imports only ``errors`` and ``taps``.
 
 Every step reads the gradient taps (``visrep/taps.py``: how a study instrument such as the
 oscillation indicator looks at a gradient without the agent knowing it) between backward and
