@@ -14,38 +14,25 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from visrep import rundir
 from visrep.analysis import ppo_report
+from visrep.train.builders import load_run
 from visrep.train.evaluate import evaluate
-
-
-def build_run_agent(run_dir: Path) -> tuple[Any, Any, Any]:
-    """(config, agent, eval env) rebuilt from a run dir's config.yaml (untrained weights)."""
-    from visrep.train.builders import build_parts
-
-    cfg = rundir.load_run_config(run_dir).replace(device="cpu")
-    parts = build_parts(cfg)
-    parts.env.close()
-    return cfg, parts.agent, parts.eval_env
 
 
 def evaluate_best(run_dir: Path, episodes: int = 100) -> dict[str, Any]:
     """A run's ``best.pt`` over ``episodes`` consecutive deterministic episodes, raw reward."""
-    cfg, agent, eval_env = build_run_agent(run_dir)
-    best = torch.load(Path(run_dir) / "best.pt", map_location="cpu", weights_only=True)
-    for name, module in agent.parts().items():
-        module.load_state_dict(best["agent"][name])
-    result = evaluate(agent, eval_env, episodes, cfg.seed, step=0)  # the loops' evaluation seeds
-    eval_env.close()
+    run = load_run(Path(run_dir), Path(run_dir) / "best.pt", "cpu")
+    try:
+        result = evaluate(run.agent, run.env, episodes, run.cfg.seed, step=0)  # the loops' evaluation seeds
+    finally:
+        run.env.close()
     result.pop("returns", None)
     return {
         "run_dir": str(run_dir),
-        "run_name": cfg.run_name,
-        "seed": cfg.seed,
-        "best_frame": best["frame"],
-        "best_eval_during_training": best["return_mean"],
+        "run_name": run.cfg.run_name,
+        "seed": run.cfg.seed,
+        "best_frame": run.state["frame"],
+        "best_eval_during_training": run.state["return_mean"],
         "episodes": episodes,
         **result,
     }
@@ -55,11 +42,12 @@ def report(run_dirs: list[Path], episodes: int = 100) -> dict[str, Any]:
     """Parameters and memory (once per run name) and the best-agent table for ``run_dirs``."""
     rebuilt = []
     for run_dir in run_dirs:
-        cfg, agent, eval_env = build_run_agent(Path(run_dir))
-        eval_env.close()
-        rebuilt.append((cfg, agent))
-    best = [evaluate_best(Path(d), episodes) for d in run_dirs] if episodes > 0 else []
-    return ppo_report.assemble(rebuilt, best)
+        best = Path(run_dir) / "best.pt"
+        run = load_run(Path(run_dir), best if best.is_file() else None, "cpu")
+        run.env.close()
+        rebuilt.append((run.cfg, run.agent))
+    best_agents = [evaluate_best(Path(d), episodes) for d in run_dirs] if episodes > 0 else []
+    return ppo_report.assemble(rebuilt, best_agents)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,6 +7,7 @@ time (observation shape, action space) are passed on as arguments. Wiring only.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -125,7 +126,8 @@ def build_parts(cfg: Config) -> Parts:
 @dataclass
 class LoadedRun:
     """A finished or running run rebuilt from its directory: its config, the agent with a checkpoint's
-    weights, the open evaluation env (the caller closes it), the checkpoint's path and state."""
+    weights, the open evaluation env (the caller closes it; None when built for given spaces), the
+    checkpoint's path and state."""
 
     cfg: Config
     agent: Any
@@ -135,20 +137,27 @@ class LoadedRun:
 
 
 def load_run(run_dir: Path, checkpoint_file: Path | None = None, device: str | torch.device = "cpu",
-             overrides: tuple[str, ...] = (), seed: int | None = None, warn=None) -> LoadedRun:
+             overrides: tuple[str, ...] = (), seed: int | None = None, warn=None,
+             spaces: tuple | None = None, encoder_file: bool = True) -> LoadedRun:
     """The one way to rebuild a run's parts from its directory (``visrep eval``, ``visrep.load``, the
-    analyses, the expert recorder): ``config.yaml`` with ``overrides`` (not saved back), the evaluation
-    env of run seed ``seed`` (default the run's, ``build_eval_env``), the agent built for its spaces and
-    loaded from ``checkpoint_file`` or the newest checkpoint that loads (a damaged newest one skipped with
-    one line through ``warn``)."""
+    analyses, the best-agent table, frame collection along a run's checkpoints, the expert recorder):
+    ``config.yaml`` with ``overrides`` (not saved back), the evaluation env of run seed ``seed`` (default
+    the run's, ``build_eval_env``), the agent built for its spaces and loaded from ``checkpoint_file`` (a
+    checkpoint or ``best.pt``) or the newest checkpoint that loads (a damaged newest one skipped with one
+    line through ``warn``). ``spaces=(observation shape or space, action space)``: build the agent for
+    these and open no env (``env`` is None). ``encoder_file=False``: do not read the encoder's pretrained
+    file (``encoder.checkpoint``): the run's own weights hold the encoder, and the file may be gone."""
     from visrep import checkpoint, rundir
     from visrep.utils import resolve_device
 
     cfg = rundir.load_run_config(Path(run_dir), list(overrides), save=False)
+    if not encoder_file and getattr(cfg.encoder, "checkpoint", ""):
+        cfg = cfg.with_section("encoder", dataclasses.replace(cfg.encoder, checkpoint=""))
     where = resolve_device(str(device)) if isinstance(device, str) else device
-    env = build_eval_env(cfg, seed)
+    env = build_eval_env(cfg, seed) if spaces is None else None
     try:
-        agent = build_agent(cfg, env.observation_space, env.action_space, where)
+        observation, action = (env.observation_space, env.action_space) if spaces is None else spaces
+        agent = build_agent(cfg, observation, action, where)
         if checkpoint_file is not None:
             path, state = Path(checkpoint_file), checkpoint.load(checkpoint_file, map_location=where)
         else:
@@ -156,11 +165,23 @@ def load_run(run_dir: Path, checkpoint_file: Path | None = None, device: str | t
             if found is None:
                 raise checkpoint.CheckpointError(f"{run_dir} has no checkpoint to load; train it first")
             path, state = found
-        agent.load_state_dict(state["agent"])
+        load_weights(agent, state)
     except BaseException:
-        env.close()
+        if env is not None:
+            env.close()
         raise
     return LoadedRun(cfg, agent, env, Path(path), state)
+
+
+def load_weights(agent: Any, state: dict) -> None:
+    """An agent's weights from a checkpoint's state (``agent.load_state_dict``: the whole agent, optimizers
+    included) or from ``best.pt``'s (``session.save_best``: each of ``agent.parts()``' weights only)."""
+    weights = state["agent"]
+    if "return_mean" in state and set(weights) == set(agent.parts()):  # best.pt
+        for name, module in agent.parts().items():
+            module.load_state_dict(weights[name])
+    else:
+        agent.load_state_dict(weights)
 
 
 def frame_shape(obs_shape: tuple, frame_stack: int) -> tuple:

@@ -71,23 +71,13 @@ def policy_files(spec: str, which: str) -> list[Path]:
 
 
 def load_policy(file: Path, obs_shape: tuple, action_space: Any) -> Any:
-    """An agent rebuilt from the run's config.yaml with the weights of ``file`` (a checkpoint or
-    best.pt)."""
-    import torch
-
-    from visrep import rundir
-    from visrep.train.builders import build_agent
+    """A policy acting on ``obs_shape``: the agent of the run that holds ``file`` (a checkpoint or
+    best.pt) with its weights, in fp32 on the CPU (``train/builders.load_run``)."""
+    from visrep.train.builders import load_run
 
     run_dir = file.parent if file.name == "best.pt" else file.parent.parent
-    run_cfg = rundir.load_run_config(run_dir)
-    if hasattr(run_cfg.encoder, "checkpoint"):  # the run's weights include the encoder: no file needed
-        run_cfg = run_cfg.with_section("encoder", dataclasses.replace(run_cfg.encoder, checkpoint=""))
-    agent = build_agent(run_cfg.replace(precision="fp32", channels_last=False), obs_shape, action_space,
-                        torch.device("cpu"))
-    state = torch.load(file, map_location="cpu", weights_only=True)["agent"]
-    for name, module in agent.parts().items():
-        module.load_state_dict(state[name])
-    return agent
+    return load_run(run_dir, file, "cpu", ("precision=fp32", "channels_last=false"),
+                    spaces=(obs_shape, action_space), encoder_file=False).agent
 
 
 def record_episode(
