@@ -334,6 +334,34 @@ def test_status_eta_of_a_running_trial_is_its_attempts_wall_clock_rate(tmp_path)
     assert sweep_command.status_rows(tmp_path)[0]["ETA"] == "10 min"
 
 
+def test_status_names_a_running_trial_whose_worker_is_gone(tmp_path):
+    """A sweep killed outright (a reboot, kill -9 of scheduler and worker) leaves ``running`` in its
+    manifest: on the worker's host --status checks the pid and says the trial is stopped, with no ETA."""
+    import os
+    import socket
+    import subprocess
+    import time
+
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    trials = sweep.expand_grid(["debug"], [1, 2], [])
+    for trial, pid in zip(trials, (gone.pid, os.getpid())):
+        trial.update(status="running", frames=1000, attempts=1, started=time.time() - 60, from_frame=0, pid=pid,
+                     host=socket.gethostname())
+    sweep.write_manifest(tmp_path, {"version": 1, "command": [], "trials": trials})
+    for seed in (1, 2):
+        run = tmp_path / "debug" / f"seed{seed}"
+        run.mkdir(parents=True)
+        (run / "train.csv").write_text("frame,fps\n250,50\n500,50\n")
+    dead, other = sweep_command.status_rows(tmp_path)
+    assert dead["status"] == "stopped" and dead["ETA"] == "" and f"pid {gone.pid}" in dead["error"]
+    # a live pid that is not a sweep worker (this test's own) counts as gone too: pids are reused
+    assert other["status"] == "stopped"
+    trials[0]["host"] = "another-node"  # a worker elsewhere: its pid means nothing here, the manifest stands
+    sweep.write_manifest(tmp_path, {"version": 1, "command": [], "trials": trials})
+    assert sweep_command.status_rows(tmp_path)[0]["status"] == "running"
+
+
 def test_the_disk_estimate_bounds_the_replay_a_trial_keeps():
     cfg = config.load("debug", ["frames=1500", "replay.capacity=5000"])
     need = sweep.expected_disk(cfg.replace(keep_replays=1))

@@ -11,6 +11,7 @@ import argparse
 import errno
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -139,6 +140,7 @@ def record_exit(trial: dict[str, Any], code: int, log: Path, sweep_dir: Path | N
     end = sweep.checkpoint_frame(run_dir) if run_dir is not None else 0
     sweep.note_attempt(trial, cause, trial.get("from_frame", 0), end)
     trial.pop("pid", None)
+    trial.pop("host", None)
     if code == 0:
         trial.update(status="finished", error="")
         if run_dir is not None and not policy.keep_replay:
@@ -182,7 +184,7 @@ def start(trial: dict[str, Any], pid: int | None = None, sweep_dir: Path | None 
                  attempts=trial.get("attempts", 0) + 1, started=time.time())
     trial["from_frame"] = sweep.checkpoint_frame(Path(sweep_dir) / trial["id"]) if sweep_dir is not None else 0
     if pid is not None:
-        trial["pid"] = pid
+        trial.update(pid=pid, host=socket.gethostname())  # --status tells a dead worker from a live one
 
 
 class ManifestWriter:
@@ -460,8 +462,12 @@ def status_rows(sweep_dir: Path) -> list[dict[str, str]]:
     for trial in manifest["trials"]:
         run_dir = Path(sweep_dir) / trial["id"]
         frame, total = sweep.current_frame(run_dir), int(trial.get("frames", 0) or 0)
-        eta, last = "", ""
-        if trial["status"] == "running" and trial.get("started") and frame > int(trial.get("from_frame", 0) or 0):
+        eta, last, status, error = "", "", trial["status"], trial.get("error", "")
+        if status == "running" and trial.get("host") == socket.gethostname() and not sweep.live_worker(trial):
+            # its scheduler and worker died without a word (a reboot, kill -9): no ETA, and what to do
+            status, error = "stopped", (f"no live worker (pid {trial['pid']} on this host); re-run the sweep "
+                                        "command to resume it")
+        elif status == "running" and trial.get("started") and frame > int(trial.get("from_frame", 0) or 0):
             # the attempt's own wall-clock rate: updates, evaluations and stages included (a train row's fps
             # is the env's speed between two rows, which an alternating run's collection stages overstate)
             fps = (frame - int(trial.get("from_frame", 0) or 0)) / max(time.time() - float(trial["started"]), 1e-6)
@@ -473,9 +479,8 @@ def status_rows(sweep_dir: Path) -> list[dict[str, str]]:
         if (run_dir / "eval.csv").is_file():
             evals = read_csv(run_dir / "eval.csv")
             last = f"{float(evals[-1]['return_mean']):.1f} @ {evals[-1]['frame']}" if evals else ""
-        rows.append({"trial": trial["id"], "status": trial["status"], "frames": f"{frame}/{total or '?'}",
-                     "ETA": eta, "last eval": last, "attempts": str(trial.get("attempts", 0)),
-                     "error": trial.get("error", "")})
+        rows.append({"trial": trial["id"], "status": status, "frames": f"{frame}/{total or '?'}",
+                     "ETA": eta, "last eval": last, "attempts": str(trial.get("attempts", 0)), "error": error})
     return rows
 
 
