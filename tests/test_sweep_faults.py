@@ -360,6 +360,9 @@ def test_status_names_a_running_trial_whose_worker_is_gone(tmp_path):
     trials[0]["host"] = "another-node"  # a worker elsewhere: its pid means nothing here, the manifest stands
     sweep.write_manifest(tmp_path, {"version": 1, "command": [], "trials": trials})
     assert sweep_command.status_rows(tmp_path)[0]["status"] == "running"
+    del trials[0]["host"]  # an older manifest's local worker (only the local backend records a pid)
+    sweep.write_manifest(tmp_path, {"version": 1, "command": [], "trials": trials})
+    assert sweep_command.status_rows(tmp_path)[0]["status"] == "stopped"
 
 
 def test_the_disk_estimate_bounds_the_replay_a_trial_keeps():

@@ -463,7 +463,8 @@ def status_rows(sweep_dir: Path) -> list[dict[str, str]]:
         run_dir = Path(sweep_dir) / trial["id"]
         frame, total = sweep.current_frame(run_dir), int(trial.get("frames", 0) or 0)
         eta, last, status, error = "", "", trial["status"], trial.get("error", "")
-        if status == "running" and trial.get("host") == socket.gethostname() and not sweep.live_worker(trial):
+        here = trial.get("host", socket.gethostname()) == socket.gethostname()  # no host: an older local sweep's
+        if status == "running" and trial.get("pid") and here and not sweep.live_worker(trial):
             # its scheduler and worker died without a word (a reboot, kill -9): no ETA, and what to do
             status, error = "stopped", (f"no live worker (pid {trial['pid']} on this host); re-run the sweep "
                                         "command to resume it")
