@@ -105,6 +105,27 @@ def test_imitation_table1_quick_plan_passes_auto_precision_to_bc_only():
     assert {t["preset"].split("/")[1].split("-")[0] for t in single} == {"reacher_easy"}
 
 
+def test_the_imitation_column_at_the_studys_control_rate_runs_every_stage_at_action_repeat_1():
+    """``imitation/table1-<task>-ar1`` (issue 31): the quick presets at action repeat 1, expert included
+    (each config valid as the stage would build it); the quick column itself stays at the PlaNet rate."""
+    from visrep import config
+    from visrep.commands.studies import STUDIES
+
+    stages = STUDIES["imitation/table1-cartpole_swingup-ar1"]["quick"]["stages"]
+    for st in stages:
+        if st["kind"] == "pretrain":  # reads the expert's frames: no env of its own
+            assert not any(o.startswith("env.") for o in st["overrides"])
+            continue
+        for preset in st["presets"]:
+            overrides = [o for o in st["overrides"] if "{" not in o and "," not in o]
+            assert config.load(preset, overrides).env.action_repeat == 1, (st["name"], preset)
+    (expert,) = [st for st in stages if st["kind"] == "expert"]
+    cfg = config.load(expert["presets"][0], expert["overrides"])
+    assert (cfg.frames, cfg.expert.episodes) == (100_000, 10)
+    plain = STUDIES["imitation/table1-cartpole_swingup"]["quick"]["stages"]
+    assert config.load(plain[0]["presets"][0], plain[0]["overrides"]).env.action_repeat == 8
+
+
 def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeypatch, capsys):
     import json
 

@@ -27,28 +27,41 @@ def stage(name: str, kind: str, presets: list[str], overrides: tuple[str, ...] |
 IMITATION_TASKS = ("cartpole_swingup", "walker_walk", "reacher_easy")  # the study's Table 1 columns
 
 
-def imitation_table1(quick: bool, tasks: tuple[str, ...] = IMITATION_TASKS) -> dict:
+# The CPU-scale column at the study's control rate (issue 31): the quick presets at action repeat 1. Its
+# expert takes 100k agent steps (the quick expert's 25k at action repeat 8 would leave a state SAC at one
+# action per physics step far from its return) and records 10 episodes of 1,000 steps (10k frames, the
+# pretraining set of the quick presets' 50 x 125 = 6.25k at a comparable size); everything downstream is
+# the quick presets' own budget (5 pretraining epochs, 5k BC / 3k ABC steps, 5 evaluation episodes).
+AR1_QUICK_EXPERT = ("env.action_repeat=1", "frames=100000", "eval_every_frames=10000",
+                    "checkpoint_every_frames=25000", "expert.episodes=10")
+
+
+def imitation_table1(quick: bool, tasks: tuple[str, ...] = IMITATION_TASKS, study_rate: bool = False) -> dict:
     """The visual-imitation study's Table 1, one column per task: expert demos, three SSL encoders on them,
     then kNN (4 actors) and BC on each encoder, and ABC (crop, translate) end to end; 3 seeds. Each task's
-    stages are named ``<stage>-<task>`` and read only that task's expert and encoders."""
+    stages are named ``<stage>-<task>`` and read only that task's expert and encoders. ``study_rate``
+    (quick only; the paper presets already are): every stage at action repeat 1, the study's control rate,
+    with the expert budget of ``AR1_QUICK_EXPERT``."""
     q = "-quick" if quick else ""
     # BC / ABC honour bf16 + channels_last, the setting their quick presets were run at (docs/results.md);
     # kNN trains nothing, and the state expert's compiled SAC update refuses precision=bf16
     fast = ["precision=auto", "channels_last=true"] if quick else []
+    rate = ["env.action_repeat=1"] if quick and study_rate else []
+    expert = list(AR1_QUICK_EXPERT) if quick and study_rate else []
     stages, report = [], []
     for name in tasks:
         task, t = f"imitation/{name}", f"-{name}"
         demos = f"imitate.dataset={{expert{t}}}"
         stages += [
-            stage(f"expert{t}", "expert", [f"{task}-expert{q}"]),
+            stage(f"expert{t}", "expert", [f"{task}-expert{q}"], expert),
             stage(f"pretrain{t}", "pretrain", [f"imitation/pretrain-{o}-{name}{q}" for o in _SSL],
                   [f"pretrain.dataset={{expert{t}}}"]),
             stage(f"knn{t}", "sweep", [f"{task}-knn{q}"], [demos, f"encoder.checkpoint={{pretrain{t}}}",
-                                                          "agent.metric=l1,l2", "agent.weighting=soft,hard"],
+                                                          "agent.metric=l1,l2", "agent.weighting=soft,hard", *rate],
                   seeds="1-3"),
-            stage(f"bc{t}", "sweep", [f"{task}-bc{q}"], [demos, f"encoder.checkpoint={{pretrain{t}}}", *fast],
+            stage(f"bc{t}", "sweep", [f"{task}-bc{q}"], [demos, f"encoder.checkpoint={{pretrain{t}}}", *fast, *rate],
                   seeds="1-3"),
-            stage(f"abc{t}", "sweep", [f"{task}-abc-crop{q}", f"{task}-abc-translate{q}"], [demos, *fast],
+            stage(f"abc{t}", "sweep", [f"{task}-abc-crop{q}", f"{task}-abc-translate{q}"], [demos, *fast, *rate],
                   seeds="1-3"),
         ]
         report += [f"pretrain{t}", f"knn{t}", f"bc{t}", f"abc{t}"]
@@ -266,6 +279,13 @@ STUDIES: dict[str, dict] = {
         "about": f"visual-imitation study Table 1, the {name} column alone",
         "report": ["--imitation-table"],
         "quick": imitation_table1(quick=True, tasks=(name,)),
+        "paper": imitation_table1(quick=False, tasks=(name,)),
+    } for name in IMITATION_TASKS},
+    **{f"imitation/table1-{name}-ar1": {
+        "about": f"visual-imitation study Table 1, the {name} column at the study's control rate (action repeat "
+                 "1) at CPU scale: a 100k-step state expert, 10 demos of 1,000 steps, the quick presets downstream",
+        "report": ["--imitation-table"],
+        "quick": imitation_table1(quick=True, tasks=(name,), study_rate=True),
         "paper": imitation_table1(quick=False, tasks=(name,)),
     } for name in IMITATION_TASKS},
     "carracing/table": {
