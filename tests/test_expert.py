@@ -313,3 +313,27 @@ def test_the_study_protocol_presets_act_every_env_step_and_the_quick_ones_at_the
             assert config.load(f"imitation/{task}-{kind}").env.action_repeat == 1
             assert config.load(f"imitation/{task}-{kind}-quick").env.action_repeat == planet
     assert config.load("imitation/fake-expert-debug").env.action_repeat == 1  # the end-to-end chain's tests
+
+
+def test_a_stopped_expert_records_nothing_and_resume_continues_it_then_records(expert_run, tmp_path, monkeypatch,
+                                                                              capsys):
+    """``visrep expert --resume RUN``: a stopped expert (Ctrl-C, SIGTERM, a sweep or reproduce stopped) keeps
+    its checkpoint and records no demos from the half-trained policy; resuming trains on to the budget and
+    records as a straight run does (same seed, same data as ``expert_run``)."""
+    from visrep.train import dispatch
+
+    runs = tmp_path / "runs"
+    real = dispatch.run
+    monkeypatch.setattr(dispatch, "run", lambda cfg, run_dir, resume=False: {"stopped": True, "frame": 200})
+    assert cli.main(["expert", "imitation/fake-expert-debug", f"runs_dir={runs}", "seed=4"]) == 0
+    (run_dir,) = [p.parent for p in runs.rglob("config.yaml")]
+    assert not (run_dir / "demos").exists() and "expert --resume" in capsys.readouterr().err
+    monkeypatch.setattr(dispatch, "run", real)
+    # a run that stopped at 200 of its 300 frames, with a checkpoint there
+    assert cli.main(["train", "imitation/fake-expert-debug", f"runs_dir={tmp_path / 'part'}", "seed=4",
+                     "frames=200", "checkpoint_every_frames=100"]) == 0
+    (part,) = [p.parent for p in (tmp_path / "part").rglob("config.yaml")]
+    assert cli.main(["expert", "--resume", str(part), "frames=300"]) == 0
+    resumed, straight = load_demos(part), load_demos(expert_run)
+    assert resumed.meta["expert"]["frames_trained"] == 300
+    np.testing.assert_array_equal(resumed.actions, straight.actions)

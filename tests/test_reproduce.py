@@ -126,6 +126,31 @@ def test_the_imitation_column_at_the_studys_control_rate_runs_every_stage_at_act
     assert config.load(plain[0]["presets"][0], plain[0]["overrides"]).env.action_repeat == 8
 
 
+def test_an_unfinished_expert_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    """A stopped reproduce leaves its expert stage's run with a checkpoint and no demos: the re-run continues
+    that run (``visrep expert --resume``), as it continues an unfinished pretraining, instead of starting over."""
+    import json
+
+    item = {"about": "fake expert stage", "report": [],
+            "quick": {"stages": [studies.stage("expert", "expert", ["imitation/fake-expert-debug"])]}}
+    monkeypatch.setitem(reproduce.STUDIES, "test/expert", item)
+    out = tmp_path / "out"
+    # what a stop at 200 of 300 frames leaves: the stage's run dir, a checkpoint, no demos
+    assert cli.main(["train", "imitation/fake-expert-debug", f"runs_dir={out / 'expert'}", "frames=200",
+                     "checkpoint_every_frames=100"]) == 0
+    (part,) = [q.parent for q in (out / "expert").rglob("config.yaml")]
+    saved = part / "config.yaml"  # the stopped run's own budget is the stage's 300 frames
+    saved.write_text(saved.read_text().replace("frames: 200\n", "frames: 300\n"))
+    calls = []
+    real = reproduce.call
+    monkeypatch.setattr(reproduce, "call", lambda argv, *a: calls.append(argv) or real(argv, *a))
+    assert cli.main(["reproduce", "test/expert", "--out", str(out)]) == 0
+    assert calls == [["expert", "--resume", str(part)]]
+    card = json.loads((part / "demos" / "card.json").read_text())
+    assert card["expert"]["run_dir"] == str(part) and card["expert"]["frames_trained"] == 300
+    assert [q.parent for q in (out / "expert").rglob("config.yaml")] == [part]  # no second run
+
+
 def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeypatch, capsys):
     import json
 

@@ -1,5 +1,6 @@
 """``visrep expert PRESET [key=value ...]`` trains a state expert, then records its demonstrations;
-``visrep expert --from RUN_DIR [episodes=N ...]`` records from an expert already trained."""
+``visrep expert --resume RUN_DIR [key=value ...]`` continues a stopped expert from its newest checkpoint,
+then records; ``visrep expert --from RUN_DIR [episodes=N ...]`` records from an expert already trained."""
 
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--from", dest="from_run", type=Path, metavar="RUN_DIR",
                         help="record from this trained run instead of training one")
     parser.add_argument("--checkpoint", type=Path, help="with --from: a specific checkpoint (default: the latest)")
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                        help="continue a stopped expert run from its newest checkpoint, then record")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -32,6 +35,13 @@ def main(args: argparse.Namespace) -> int:
         run_cfg = rundir.load_run_config(run_dir)
         base = run_cfg.expert if run_cfg.has_section("expert") else ExpertConfig()
         expert = expert_section(base, options)
+    elif args.resume is not None:
+        overrides = ([args.preset] if args.preset else []) + list(args.overrides)
+        run_dir = args.resume
+        cfg = rundir.load_run_config(run_dir, overrides)  # e.g. extend the budget: frames=200000
+        print(f"run dir: {run_dir}", file=sys.stderr)
+        result = train(cfg, run_dir, resume=True)
+        expert = cfg.expert if cfg.has_section("expert") else ExpertConfig()
     else:
         if not args.preset:
             raise config.ConfigError("visrep expert needs a PRESET (e.g. imitation/cartpole_swingup-expert-quick) "
@@ -40,10 +50,15 @@ def main(args: argparse.Namespace) -> int:
         run_dir = rundir.create_run_dir(cfg, ["visrep", "expert", *sys.argv[2:]])
         print(f"run dir: {run_dir}", file=sys.stderr)
         result = train(cfg, run_dir)
+        expert = cfg.expert if cfg.has_section("expert") else ExpertConfig()
+    if args.from_run is None:
+        if result.get("stopped"):  # Ctrl-C / SIGTERM saved a checkpoint: record nothing from a half-trained expert
+            print(f"visrep expert: stopped at frame {result['frame']}; continue with visrep expert --resume "
+                  f"{run_dir}", file=sys.stderr)
+            return 0
         if result.get("eval"):
             print(f"expert eval return: {result['eval']['return_mean']:.1f} at frame {result['frame']}",
                   file=sys.stderr)
-        expert = cfg.expert if cfg.has_section("expert") else ExpertConfig()
     start = time.time()
     card = record_from_run(run_dir, expert, args.checkpoint)
     shown = {k: v for k, v in card.items() if k not in ("expert_returns", "episode_seeds", "env", "expert_env")}

@@ -7,7 +7,7 @@ An item (``commands/studies.py``) is one ``visrep sweep`` or a list of stages: `
 output as ``{stage}``: its run dir (expert: holding ``demos/``; pretrain: ``encoder.safetensors``; collect:
 ``dataset.npz``) or, for a sweep, each grid point's folder ``OUT/<stage>/<trial name>`` (its seeds inside);
 a stage with several outputs gives them comma-joined, so a later sweep sweeps over them. Re-running the
-same command skips a finished stage (its output exists), resumes a sweep or an unfinished pretraining,
+same command skips a finished stage (its output exists), resumes a sweep, an unfinished expert or pretraining,
 and refuses in one line while an earlier stage is marked failed (``--retry-failed`` runs it again).
 Quick scale runs on a CPU; paper scale is the studies' budget. The cost is trials x frames (gradient steps
 for imitation runs, epochs for pretraining), and hours where earlier runs logged their speed.
@@ -269,8 +269,8 @@ def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, sta
         done = finished_run(base, st["kind"])
         if done is None:
             unfinished = [d for d in sorted(base.glob("*")) if sweep.has_checkpoint(d)]
-            if st["kind"] == "pretrain" and unfinished:  # continue it (pretrain checkpoints at epoch ends)
-                argv = ["pretrain", "--resume", str(unfinished[-1])]
+            if st["kind"] in ("pretrain", "expert") and unfinished:  # continue it from its newest checkpoint
+                argv = [st["kind"], "--resume", str(unfinished[-1])]
             code, last = call(argv, out, state, st["name"])
             done = finished_run(base, st["kind"])
             if code != 0 or done is None:
@@ -299,7 +299,7 @@ def main(args: argparse.Namespace) -> int:
     names = spec.get("report_from") or [p["stage"]["name"] for p in planned if p["stage"]["kind"] == "sweep"]
     by_name = {p["stage"]["name"]: p for p in planned}
     report_argv = ["report", *(str(by_name[n]["dir"]) for n in names), "--out", str(out / "report"),
-                   *spec.get("report", study["report"]), "--html", str(out / "report" / "html")]
+                   *spec.get("report", study["report"]), "--html", str(out / "report" / "html")] if names else []
     state = read_state(out, args.item, args.scale)
     for p in planned if not args.dry_run else ():  # an earlier failure is refused before anything runs again
         record = state["stages"].get(p["stage"]["name"], {})
@@ -311,7 +311,7 @@ def main(args: argparse.Namespace) -> int:
                                                          args.retry_failed, getattr(args, "only", ""))]
     print(f"{args.item} ({args.scale}): {study['about']}", file=sys.stderr)
     print("\n".join([*(("will run: " if i == 0 else "then:     ") + "visrep " + " ".join(argv)
-                       for i, argv in enumerate([*listed, report_argv])), "cost:",
+                       for i, argv in enumerate([*listed, *([report_argv] if report_argv else [])])), "cost:",
                      *cost_lines([r for p in planned for r in p["runs"] if "frames" in r], args.runs,
                                  tuple(r for p in planned for r in p["runs"] if "epochs" in r))]), file=sys.stderr)
     if args.dry_run:
@@ -322,4 +322,4 @@ def main(args: argparse.Namespace) -> int:
         if found is None:
             return 1
         outputs[p["stage"]["name"]] = found
-    return cli.main(report_argv)
+    return cli.main(report_argv) if report_argv else 0  # an item of runs only (no sweep): nothing to report
