@@ -7,7 +7,7 @@ from visrep.cli import main
 
 
 def test_throughput_bench_reports_every_key_on_a_tiny_setting():
-    result = throughput.run(batch_size=8, repeats=1, render=False)
+    result = throughput.run(batch_size=8, repeats=1, render=False, peak_seconds=0.2)
     for key in ("replay_bytes_per_transition", "naive_bytes_per_transition", "updates_per_s_fp32",
                 "updates_per_s_fast", "batch_size", "encoder", "update_gflops_fast", "matmul_peak_gflops_bf16"):
         assert key in result, key

@@ -122,15 +122,18 @@ class MatmulPeak:
         return max(self.rounds)
 
 
-def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, rounds: int = 3) -> float:
+def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, rounds: int = 3,
+                round_seconds: float = 10.0) -> float:
     """The best of ``rounds`` MatmulPeak rounds."""
-    peak = MatmulPeak(dtype, n, repeats)
+    peak = MatmulPeak(dtype, n, repeats, round_seconds)
     for _ in range(rounds):
         peak()
     return peak.best
 
 
-def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
+def run(batch_size: int = 256, repeats: int = 5, render: bool = True, peak_seconds: float = 10.0) -> dict:
+    """The DrQ update's speed (fp32, bf16 + channels_last) and its share of the matmul peak, replay memory
+    and render speed. ``peak_seconds``: the most one matmul-peak round may take (its size shrinks to fit)."""
     result: dict = {"batch_size": batch_size, "encoder": "conv depth 4, 32 ch, 9x84x84 (DrQ)",
                     "torch_threads": torch.get_num_threads()}
     result.update(replay_memory())
@@ -143,7 +146,7 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
         result["updates_per_s_bf16_default_malloc"] = update_speed("bf16", True, batch_size, repeats)
     result["malloc_tuned"] = tune_malloc()
     result["updates_per_s_fp32"] = update_speed("fp32", False, batch_size, repeats)
-    peak = MatmulPeak(torch.bfloat16)  # timed interleaved with the fast update's rounds
+    peak = MatmulPeak(torch.bfloat16, round_seconds=peak_seconds)  # timed between the fast update's rounds
     fast_rounds: list[float] = []
     fast = {"precision=bf16 channels_last=true": update_speed("bf16", True, batch_size, repeats, rounds=5,
                                                               between=peak, record=fast_rounds)}
@@ -158,6 +161,6 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True) -> dict:
     result["update_gflops_fp32"] = flops * result["updates_per_s_fp32"] / 1e9
     result["matmul_peak_gflops_bf16"] = peak.best
     result["matmul_gflops_bf16_rounds"] = peak.rounds
-    result["matmul_peak_gflops_fp32"] = matmul_peak(torch.float32)
+    result["matmul_peak_gflops_fp32"] = matmul_peak(torch.float32, round_seconds=peak_seconds)
     result["fast_fraction_of_bf16_peak"] = result["update_gflops_fast"] / result["matmul_peak_gflops_bf16"]
     return result
