@@ -426,4 +426,5 @@ def test_sigterm_to_a_background_sweep_stops_it_as_ctrl_c_does(tmp_path):
     _, err = proc.communicate(timeout=240)
     trial = json.loads((out / "sweep.json").read_text())["trials"][0]
     assert trial["status"] == "interrupted", (trial, err[-500:])
-    assert proc.returncode != 0 or "interrupted" in err
+    assert proc.returncode == 130 and "re-run the same command to resume" in err
+    assert "Traceback" not in err  # one line, not a KeyboardInterrupt trace

@@ -86,10 +86,16 @@ def main(args: argparse.Namespace) -> int:
           f"({sum(a == 'resume' for _, a in todo)} resumed), backend {args.backend}", file=sys.stderr)
     print(disk_line(sweep_dir, [disk[t["id"]] for t, _ in todo], args.workers, args.keep_replay), file=sys.stderr)
     policy = Policy(args.retries, args.retry_delay, args.keep_replay)
-    if args.backend == "ray":
-        run_ray(sweep_dir, manifest, todo, args.address, args.gpus_per_trial, table, args.poll, policy)
-    else:
-        run_local(sweep_dir, manifest, todo, args.workers, table, poll=args.poll, policy=policy)
+    try:
+        if args.backend == "ray":
+            run_ray(sweep_dir, manifest, todo, args.address, args.gpus_per_trial, table, args.poll, policy)
+        else:
+            run_local(sweep_dir, manifest, todo, args.workers, table, poll=args.poll, policy=policy)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the workers have checkpointed and are recorded interrupted
+        table.close()
+        print(f"sweep: stopped; the running trials checkpointed and are marked interrupted; re-run the same "
+              f"command to resume ({sweep_dir / sweep.MANIFEST})", file=sys.stderr)
+        return 130
     table.close()
     counts = {s: sum(t["status"] == s for t in manifest["trials"]) for s in sweep.STATUSES}
     summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
