@@ -19,9 +19,10 @@ from visrep.train.builders import load_run
 from visrep.train.evaluate import evaluate
 
 
-def evaluate_best(run_dir: Path, episodes: int = 100) -> dict[str, Any]:
-    """A run's ``best.pt`` over ``episodes`` consecutive deterministic episodes, raw reward."""
-    run = load_run(Path(run_dir), Path(run_dir) / "best.pt", "cpu")
+def evaluate_best(run_dir: Path, episodes: int = 100, run: Any = None) -> dict[str, Any]:
+    """A run's ``best.pt`` over ``episodes`` consecutive deterministic episodes, raw reward (``run``: the
+    run already rebuilt from its best.pt, whose env this closes)."""
+    run = run if run is not None else load_run(Path(run_dir), Path(run_dir) / "best.pt", "cpu")
     try:
         result = evaluate(run.agent, run.env, episodes, run.cfg.seed, step=0)  # the loops' evaluation seeds
     finally:
@@ -39,14 +40,17 @@ def evaluate_best(run_dir: Path, episodes: int = 100) -> dict[str, Any]:
 
 
 def report(run_dirs: list[Path], episodes: int = 100) -> dict[str, Any]:
-    """Parameters and memory (once per run name) and the best-agent table for ``run_dirs``."""
-    rebuilt = []
+    """Parameters and memory (once per run name) and the best-agent table for ``run_dirs``: each run
+    rebuilt once, from its best.pt (its newest checkpoint where it has none and no evaluation is asked)."""
+    rebuilt, best_agents = [], []
     for run_dir in run_dirs:
         best = Path(run_dir) / "best.pt"
-        run = load_run(Path(run_dir), best if best.is_file() else None, "cpu")
-        run.env.close()
+        run = load_run(Path(run_dir), best if best.is_file() or episodes > 0 else None, "cpu")
         rebuilt.append((run.cfg, run.agent))
-    best_agents = [evaluate_best(Path(d), episodes) for d in run_dirs] if episodes > 0 else []
+        if episodes > 0:
+            best_agents.append(evaluate_best(Path(run_dir), episodes, run))
+        else:
+            run.env.close()
     return ppo_report.assemble(rebuilt, best_agents)
 
 
