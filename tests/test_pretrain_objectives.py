@@ -374,3 +374,35 @@ def _tiny_vae(data, seed: int, objective: dict | None = None, **pretrain):
         "pretrain": {"dataset": str(data), "epochs": 4, "batch_size": 4, "checkpoint_every_epochs": 2,
                      "figures": False, **pretrain},
         "progress": False, "tensorboard": False, "seed": seed})
+
+
+def test_pretrain_log_every_rows_are_the_means_of_their_steps_and_resume_between_rows(tmp_path):
+    # 2 iterations an epoch, 4 epochs: rows at 3, 6 and 8 (the last averages 2 steps); the checkpoints at
+    # iterations 4 and 8 fall between rows, so the one at 4 carries a partial sum across a resume
+    import shutil
+
+    from visrep import checkpoint
+    from visrep.log import read_csv
+    from visrep.train.pretrain import pretrain
+
+    data = _one_episode(tmp_path, seed=5)
+    per_step, every3 = tmp_path / "per_step", tmp_path / "every3"
+    per_step.mkdir(), every3.mkdir()
+    pretrain(_tiny_vae(data, 6, log_every=1), per_step)
+    pretrain(_tiny_vae(data, 6, log_every=3), every3)
+    steps, rows = read_csv(per_step / "train.csv"), read_csv(every3 / "train.csv")
+    assert [int(r["frame"]) for r in steps] == list(range(1, 9))
+    assert [int(r["frame"]) for r in rows] == [3, 6, 8]
+    assert [float(r["epoch"]) for r in rows] == [1.5, 3.0, 4.0]
+    for row, group in zip(rows, ([0, 1, 2], [3, 4, 5], [6, 7])):
+        for key in ("pretrain/loss", "vae/kl", "vae/mse"):
+            assert float(row[key]) == pytest.approx(np.mean([float(steps[i][key]) for i in group]), rel=1e-5)
+    parted = tmp_path / "parted"
+    shutil.copytree(every3, parted)
+    checkpoint.latest(parted).unlink()  # as if stopped at iteration 4, one step past the row at 3
+    assert pretrain(_tiny_vae(data, 6, log_every=3), parted, resume=True)["iterations"] == 8
+    strip = [[{k: v for k, v in r.items() if k != "seconds"} for r in read_csv(d / "train.csv")]
+             for d in (every3, parted)]
+    assert strip[0] == strip[1]
+    with pytest.raises(ValueError, match="pretrain.log_every=-1"):
+        _tiny_vae(data, 6, log_every=-1)

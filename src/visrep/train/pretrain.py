@@ -8,8 +8,9 @@ its heads with ``make_optimizer``; ``pretrain.schedule`` (constant | cosine, aft
 is one ``objectives.step.objective_step`` on the raw batch (the objective builds its views). Batches are stacks of
 ``pretrain.stack`` frames spaced ``pretrain.spacing`` apart and their successors ``pretrain.offset``
 frames later. Writes into a run dir: ``encoder.safetensors`` (for ``encoder.checkpoint=``),
-``train.csv`` (per-epoch means), ``loss.png``, ``reconstructions.png`` (objectives that
-reconstruct), ``pretrain.json`` (summary); ``runs/<run_name>/latest`` points at the newest run.
+``train.csv`` (per-epoch means, or means over every ``pretrain.log_every`` steps), ``loss.png``,
+``reconstructions.png`` (objectives that reconstruct), ``pretrain.json`` (summary); ``runs/<run_name>/latest``
+points at the newest run.
 Checkpoints (encoder, objective, optimizers, schedules, RNGs, iteration) every ``pretrain.checkpoint_every_epochs``
 epochs, at the end and on SIGINT / SIGTERM; ``visrep pretrain --resume RUN_DIR [pretrain.epochs=N]``
 continues (or extends) a run, identically to an uninterrupted one from an epoch-boundary checkpoint."""
@@ -40,10 +41,16 @@ class PretrainConfig:
     offset: int = 0  # frames from obs to next_obs; 0: the dataset's frame_skip (one agent step)
     figures: bool = True
     checkpoint_every_epochs: int = 10  # 0: only at the end (and on SIGINT / SIGTERM)
+    # gradient steps per train.csv row, each the mean over its steps (the studies' loss curves are per
+    # gradient step: imitation Figs. 7-8); 0: one row per epoch
+    log_every: int = 0
 
     def __post_init__(self) -> None:
         if self.checkpoint_every_epochs < 0:
             raise ValueError("pretrain.checkpoint_every_epochs must be >= 0 (0: only at the end)")
+        if self.log_every < 0:
+            raise ValueError(f"pretrain.log_every={self.log_every}; use a number of gradient steps >= 1, "
+                             f"or 0 for one train.csv row per epoch")
         if self.epochs <= 0 or self.batch_size < 2:
             raise ValueError(
                 "pretrain.epochs must be > 0 and pretrain.batch_size >= 2 (contrastive negatives)"
@@ -208,6 +215,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
                              "numpy_rng": generator_state(rng)})
 
     every = p.checkpoint_every_epochs * per_epoch
+    interval = p.log_every or per_epoch  # steps a train.csv row averages over
     bar = session.open_bar("pretrain", total=total, unit="it")
     try:
         with session.stop as stop:  # a signal ends the epoch loop at the next batch; then save()
@@ -228,16 +236,16 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
                     it += 1
                     for key, value in metrics.items():
                         sums[key] = sums.get(key, 0.0) + value
-                    if it % per_epoch == 0 or it == total:
-                        n = it % per_epoch or per_epoch
+                    if it % interval == 0 or it == total:
+                        n = it % interval or interval
                         row = {k: v / n for k, v in sums.items()}
                         session.logger.log(
                             "train", it, {"epoch": it / per_epoch, **row, "seconds": spent + time.time() - start}
                         )
                         bar.set_postfix(loss=f"{row['pretrain/loss']:.4g}")
                         sums = {}
-                        if every and it % every == 0 and it < total:
-                            save()
+                    if every and it % every == 0 and it < total:
+                        save()  # between rows under log_every: the partial sums travel in the checkpoint
         save()  # the end, or the point a signal stopped at
     finally:
         session.close()
@@ -279,7 +287,7 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
 
 
 def loss_figure(run_dir: Path) -> Path:
-    """``loss.png``: every per-epoch loss column of ``train.csv`` against epochs."""
+    """``loss.png``: every loss column of ``train.csv`` (a row per epoch, or per ``log_every`` steps) against epochs."""
     import matplotlib
 
     matplotlib.use("Agg")

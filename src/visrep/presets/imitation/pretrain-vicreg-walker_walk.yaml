@@ -13,6 +13,7 @@ pretrain:
   optimizer: adam
   lr: 0.001
   checkpoint_every_epochs: 10
+  log_every: 10  # a train.csv row every 10 gradient steps: the study plots its Figs. 7-8 losses per step
 run_name: imitation-walker_walk-pretrain-vicreg
 precision: auto  # bf16 where this CPU / GPU runs it faster than fp32 (AMX, AVX512-BF16), else fp32 (visrep doctor; issue 30)
 channels_last: true
