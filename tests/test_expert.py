@@ -23,6 +23,7 @@ from visrep.data.minari_io import (  # noqa: E402
     save_demos,
 )
 from visrep.envs.fake import FakeConfig, FakeEnv  # noqa: E402
+from visrep.imitation.expert import ExpertConfig  # noqa: E402
 from visrep.train.evaluate import episode_seed  # noqa: E402
 
 
@@ -252,6 +253,34 @@ def test_recording_from_a_run_is_deterministic_and_takes_options(expert_run, tmp
     assert cli.main(["expert", "--from", str(expert_run), "expert.episodes=2", "deterministic=false",
                      f"out={sampled}"]) == 0
     assert not np.array_equal(load_demos(sampled).actions, again.actions)
+
+
+def test_min_return_keeps_only_the_episodes_that_reach_it_and_the_card_names_the_rest(expert_run, tmp_path, capsys):
+    every = tmp_path / "every"
+    assert cli.main(["expert", "--from", str(expert_run), "episodes=6", f"out={every}"]) == 0
+    first = load_demos(every)
+    returns, seeds = first.meta["expert_returns"], first.meta["episode_seeds"]
+    bar = sorted(returns)[2]
+    kept = [i for i, r in enumerate(returns) if r >= bar]
+    assert 0 < len(kept) < 6, returns  # the fake expert's returns differ by seed
+    out = tmp_path / "kept"
+    assert cli.main(["expert", "--from", str(expert_run), f"episodes={len(kept)}", f"min_return={bar}",
+                     "max_attempts=6", f"out={out}"]) == 0
+    demos = load_demos(out)
+    assert demos.meta["episode_seeds"] == [seeds[i] for i in kept]  # the same seeds, in order, the failures skipped
+    assert demos.meta["min_return"] == bar and min(demos.meta["expert_returns"]) >= bar
+    assert demos.meta["rejected"] == [{"seed": seeds[i], "return": pytest.approx(returns[i])}
+                                      for i in range(6) if i not in kept]
+    ids = np.unique(first.episode)
+    np.testing.assert_array_equal(demos.actions, np.concatenate([first.actions[first.episode == ids[i]] for i in kept]))
+    capsys.readouterr()
+    assert cli.main(["expert", "--from", str(expert_run), "episodes=2", f"min_return={max(returns) + 1}",
+                     "max_attempts=3", f"out={tmp_path / 'none'}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expert.min_return" in err[0] and "in 0 of 3 episodes" in err[0], err
+    assert "train the expert longer" in err[0] and not (tmp_path / "none").exists()
+    with pytest.raises(ValueError, match="max_attempts=2"):
+        ExpertConfig(episodes=3, max_attempts=2)
 
 
 def test_cli_refuses_bad_options_and_datasets_in_one_line(expert_run, tmp_path, capsys):

@@ -31,10 +31,17 @@ class ExpertConfig:
     size: int = 84  # square render size of the stored frames
     render: Literal["standard", "fast"] = "standard"  # as the pixel presets (fast: no shadows / reflections)
     out: str = ""  # dataset folder; default <run_dir>/demos
+    # keep only episodes whose return reaches this (a failed episode is no demonstration: the study's
+    # expert scores 937 +- 18 on reacher_easy); the card lists the rejected seeds. None: keep every episode
+    min_return: float | None = None
+    max_attempts: int = 0  # with min_return: episodes tried at most; 0: 4 x episodes
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ValueError(f"episodes={self.episodes} must be >= 1")
+        if self.max_attempts < 0 or (self.max_attempts and self.max_attempts < self.episodes):
+            raise ValueError(f"expert.max_attempts={self.max_attempts} must be 0 (4 x episodes) or >= "
+                             f"expert.episodes={self.episodes}")
         if self.size < 4:
             raise ValueError(f"size={self.size} must be >= 4 pixels")
 
@@ -64,17 +71,41 @@ def record(agent: Any, env: Any, episodes: int, seed: int, deterministic: bool =
     Episode ``i`` resets with ``episode_seed(seed, i)``; a stochastic policy draws from a torch RNG
     seeded the same way (the global RNG is restored afterwards).
     """
+    return record_successes(agent, env, episodes, seed, deterministic)[0]
+
+
+def record_successes(agent: Any, env: Any, episodes: int, seed: int, deterministic: bool = True,
+                     min_return: float | None = None, max_attempts: int = 0
+                     ) -> tuple[list[EpisodeRecord], list[dict[str, float]]]:
+    """``record``, keeping only episodes whose return reaches ``min_return``: episodes ``i = 0, 1, ...``
+    (seeded as ``record``'s) until ``episodes`` are kept, at most ``max_attempts`` (0: 4 x episodes).
+    Returns the kept records and the rejected ``{"seed", "return"}``; too few kept is a ``ValueError``
+    naming the returns and the fix. With ``min_return=None`` it is ``record``."""
     import torch
 
     from visrep.train.evaluate import episode_seed
 
     frame_stack = int(env.get_wrapper_attr("frame_stack"))
-    records = []
-    for i in range(episodes):
+    limit = episodes if min_return is None else (max_attempts or 4 * episodes)
+    records: list[EpisodeRecord] = []
+    rejected: list[dict[str, float]] = []
+    for i in range(limit):
+        if len(records) == episodes:
+            break
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(episode_seed(seed, i))
-            records.append(record_episode(agent, env, episode_seed(seed, i), frame_stack, deterministic))
-    return records
+            episode = record_episode(agent, env, episode_seed(seed, i), frame_stack, deterministic)
+        total = float(episode.rewards.sum())
+        if min_return is not None and total < min_return:
+            rejected.append({"seed": episode.seed, "return": total})
+        else:
+            records.append(episode)
+    if len(records) < episodes:
+        returns = ", ".join(f"{r['return']:.1f}" for r in rejected[:10])
+        raise ValueError(f"the expert reached expert.min_return={min_return} in {len(records)} of {limit} episodes "
+                         f"(rejected returns: {returns}{' ...' if len(rejected) > 10 else ''}), {episodes} needed; "
+                         f"train the expert longer, lower expert.min_return or raise expert.max_attempts")
+    return records, rejected
 
 
 def record_episode(agent: Any, env: Any, seed: int, frame_stack: int, deterministic: bool) -> EpisodeRecord:

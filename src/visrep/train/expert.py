@@ -12,7 +12,7 @@ from visrep.imitation.expert import (
     RECORD_SEED_OFFSET,
     ExpertConfig,
     pixel_env_config,
-    record,
+    record_successes,
     recording_env_config,
     task_name,
 )
@@ -42,7 +42,8 @@ def record_from_run(run_dir: Path, expert: ExpertConfig, checkpoint_path: Path |
     seed = expert.seed if expert.seed >= 0 else cfg.seed + RECORD_SEED_OFFSET
     env = make_env(env_cfg, seed)
     try:
-        episodes = record(agent, env, expert.episodes, seed, expert.deterministic)
+        episodes, rejected = record_successes(agent, env, expert.episodes, seed, expert.deterministic,
+                                              expert.min_return, expert.max_attempts)
         action_repeat = int(env.get_wrapper_attr("action_repeat"))
     finally:
         env.close()
@@ -55,5 +56,8 @@ def record_from_run(run_dir: Path, expert: ExpertConfig, checkpoint_path: Path |
         "action_repeat": action_repeat,
         "seed": seed,
     }
+    if expert.min_return is not None:
+        card["min_return"] = expert.min_return
+        card["rejected"] = rejected
     return save_demos(out, episodes, task_name(cfg.env), card)
 
