@@ -122,8 +122,12 @@ def test_the_imitation_column_at_the_studys_control_rate_runs_every_stage_at_act
     (expert,) = [st for st in stages if st["kind"] == "expert"]
     cfg = config.load(expert["presets"][0], expert["overrides"])
     assert (cfg.frames, cfg.expert.episodes) == (100_000, 10)
+    assert cfg.expert.min_return is None  # cartpole's return is graded: every demo kept
     plain = STUDIES["imitation/table1-cartpole_swingup"]["quick"]["stages"]
     assert config.load(plain[0]["presets"][0], plain[0]["overrides"]).env.action_repeat == 8
+    # reacher_easy's is all or nothing: the demos keep only episodes that reach the target
+    reacher = STUDIES["imitation/table1-reacher_easy-ar1"]["quick"]["stages"][0]
+    assert config.load(reacher["presets"][0], reacher["overrides"]).expert.min_return == 500
 
 
 def test_an_unfinished_expert_stage_resumes_from_its_checkpoint(tmp_path, monkeypatch):

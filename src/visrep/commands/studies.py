@@ -34,6 +34,11 @@ IMITATION_TASKS = ("cartpole_swingup", "walker_walk", "reacher_easy")  # the stu
 # the quick presets' own budget (5 pretraining epochs, 5k BC / 3k ABC steps, 5 evaluation episodes).
 AR1_QUICK_EXPERT = ("env.action_repeat=1", "frames=100000", "eval_every_frames=10000",
                     "checkpoint_every_frames=25000", "expert.episodes=10")
+# Tasks whose return is all or nothing per episode: the demos keep only episodes that succeed. reacher_easy's
+# 100k-step expert evaluated at 968 yet recorded 3 of 10 episodes at 0-6 (docs/results.md, "Fig. 10 on
+# reacher_easy"); the study's demos come from an expert at 937 +- 18, so a demo that never reaches the target is
+# not one of its demonstrations. 500 sits between the two modes (a reached target scores ~960, a miss < 10).
+AR1_MIN_RETURN = {"reacher_easy": 500}
 
 
 def imitation_table1(quick: bool, tasks: tuple[str, ...] = IMITATION_TASKS, study_rate: bool = False) -> dict:
@@ -52,8 +57,10 @@ def imitation_table1(quick: bool, tasks: tuple[str, ...] = IMITATION_TASKS, stud
     for name in tasks:
         task, t = f"imitation/{name}", f"-{name}"
         demos = f"imitate.dataset={{expert{t}}}"
+        keep = ([f"expert.min_return={AR1_MIN_RETURN[name]}"] if quick and study_rate and name in AR1_MIN_RETURN
+                else [])
         stages += [
-            stage(f"expert{t}", "expert", [f"{task}-expert{q}"], expert),
+            stage(f"expert{t}", "expert", [f"{task}-expert{q}"], [*expert, *keep]),
             stage(f"pretrain{t}", "pretrain", [f"imitation/pretrain-{o}-{name}{q}" for o in _SSL],
                   [f"pretrain.dataset={{expert{t}}}"]),
             stage(f"knn{t}", "sweep", [f"{task}-knn{q}"], [demos, f"encoder.checkpoint={{pretrain{t}}}",
