@@ -388,8 +388,7 @@ def test_pretrain_log_every_rows_are_the_means_of_their_steps_and_resume_between
     data = _one_episode(tmp_path, seed=5)
     per_step, every3 = tmp_path / "per_step", tmp_path / "every3"
     per_step.mkdir(), every3.mkdir()
-    pretrain(_tiny_vae(data, 6, log_every=1), per_step)
-    pretrain(_tiny_vae(data, 6, log_every=3), every3)
+    finals = [pretrain(_tiny_vae(data, 6, log_every=n), d)["final"] for n, d in ((1, per_step), (3, every3))]
     steps, rows = read_csv(per_step / "train.csv"), read_csv(every3 / "train.csv")
     assert [int(r["frame"]) for r in steps] == list(range(1, 9))
     assert [int(r["frame"]) for r in rows] == [3, 6, 8]
@@ -397,6 +396,9 @@ def test_pretrain_log_every_rows_are_the_means_of_their_steps_and_resume_between
     for row, group in zip(rows, ([0, 1, 2], [3, 4, 5], [6, 7])):
         for key in ("pretrain/loss", "vae/kl", "vae/mse"):
             assert float(row[key]) == pytest.approx(np.mean([float(steps[i][key]) for i in group]), rel=1e-5)
+    for final in finals:  # the last epoch's mean (iterations 7-8), whatever the row cadence
+        assert final["pretrain/loss"] == pytest.approx(np.mean([float(steps[i]["pretrain/loss"]) for i in (6, 7)]),
+                                                       rel=1e-5)
     parted = tmp_path / "parted"
     shutil.copytree(every3, parted)
     checkpoint.latest(parted).unlink()  # as if stopped at iteration 4, one step past the row at 3

@@ -254,7 +254,8 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
         print(f"stopped at iteration {it}; continue with: visrep pretrain --resume {run_dir}")
         return {"stopped": True, "iterations": it}
     seconds = spent + time.time() - start
-    final = {k: float(v) for k, v in row.items()}
+    final = _last_epoch_means(session.logger.read("train"), it, per_epoch) if p.log_every else \
+        {k: float(v) for k, v in row.items()}
     summary = {
         "objective": dataclasses.asdict(cfg.objective),
         "dataset": str(dataset_path(p.dataset)),
@@ -284,6 +285,24 @@ def pretrain(cfg: Any, run_dir: Path, resume: bool = False) -> dict[str, Any]:
                 recon = objective.reconstruct(encoder.eval(), sample.obs.to(device))
             reconstruction_figure(run_dir, sample.obs, recon)
     return summary
+
+
+def _last_epoch_means(rows: list[dict[str, str]], total: int, per_epoch: int) -> dict[str, float]:
+    """``final`` under ``log_every``: each loss column's mean over the last epoch's steps, from the train.csv
+    rows that cover them, each weighted by its steps inside that epoch (a row that straddles the epoch's
+    start counts for its share), so ``final`` means the same with and without ``log_every``."""
+    start, sums, weight, prev = total - per_epoch, {}, 0, 0
+    for r in rows:
+        frame = int(r["frame"])
+        share = min(frame, total) - max(prev, start)
+        prev = frame
+        if share <= 0:
+            continue
+        weight += share
+        for k, v in r.items():
+            if k not in ("frame", "epoch", "seconds") and v != "":
+                sums[k] = sums.get(k, 0.0) + share * float(v)
+    return {k: v / weight for k, v in sums.items()}
 
 
 def loss_figure(run_dir: Path) -> Path:
