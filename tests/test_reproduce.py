@@ -156,11 +156,18 @@ def test_an_unfinished_expert_stage_resumes_from_its_checkpoint(tmp_path, monkey
 
 
 def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeypatch, capsys):
+    """First with ``--only``: the BC stage runs the one trial its glob picks, the kNN stage (no match) is
+    passed over, the report waits; then the plain run does the rest and reports; then a re-run runs nothing."""
     import json
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setitem(reproduce.STUDIES, "test/staged", staged_item(tmp_path / "cache"))
     out = tmp_path / "out"
+    assert cli.main(["reproduce", "test/staged", "--out", str(out), "--only", "*byol*"]) == 0
+    assert "--only ran part of test/staged" in capsys.readouterr().err
+    status = {("byol" in t["id"]): t["status"] for t in json.loads((out / "bc" / "sweep.json").read_text())["trials"]}
+    assert status[True] == "finished" and status.get(False) != "finished", status
+    assert not (out / "knn").exists() and not (out / "report").exists()
     assert cli.main(["reproduce", "test/staged", "--out", str(out)]) == 0
     (expert,) = [p.parent.parent for p in (out / "expert").rglob("card.json")]
     encoders = sorted(str(p.parent) for p in (out / "pretrain").rglob("pretrain.json"))
@@ -179,6 +186,12 @@ def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeyp
     assert run_files(out) == before  # no stage ran again: no new run dir
     assert json.loads((out / "bc" / "sweep.json").read_text())["trials"] == bc
     assert err.count("skipped") == 5, err  # expert, two pretrainings, two sweeps
+
+
+def test_an_only_glob_that_matches_no_trial_is_refused_before_anything_runs(tmp_path, capsys):
+    assert cli.main(["reproduce", "debug/augment", "--out", str(tmp_path / "aug"), "--only", "nope*"]) == 2
+    assert "--only 'nope*' matches no trial of this item" in capsys.readouterr().err
+    assert not (tmp_path / "aug").exists()
 
 
 def test_a_failed_stage_is_refused_in_one_line_on_the_rerun(tmp_path, monkeypatch, capsys):

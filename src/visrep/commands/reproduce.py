@@ -39,8 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="earlier runs to take speeds from")
     parser.add_argument("--dry-run", action="store_true", help="list the plan and its cost, run nothing")
     parser.add_argument("--retry-failed", action="store_true", help="run a failed stage (and failed trials) again")
-    parser.add_argument("--only", default="", help="sweep stages: run only trials matching these globs, in order "
-                        "(visrep sweep --only); the report waits for the rest")
+    parser.add_argument("--only", default="", help="sweep stages: run only trials matching these comma-separated "
+                        "globs, in order (visrep sweep --only); each sweep stage takes the globs that match its "
+                        "trials and a stage that matches none is passed over; the report waits for the rest")
 
 
 # ---------------------------------------------------------------------------- the plan
@@ -240,23 +241,67 @@ def finished_run(base: Path, kind: str) -> Path | None:
     return done[-1] if done else None
 
 
-def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, state: dict) -> list[str] | None:
-    """Run (or skip) one stage; its outputs, or None when it did not finish (failed or stopped)."""
+def only_globs(only: str) -> list[str]:
+    return [g.strip() for g in only.split(",") if g.strip()]
+
+
+def matching(globs: list[str], trials: list[dict]) -> list[str]:
+    """The globs of ``--only`` that match a trial id of ``trials``, in their order."""
+    from fnmatch import fnmatchcase
+
+    return [g for g in globs if any(fnmatchcase(t["id"], g) for t in trials)]
+
+
+def check_only(only: str, planned: list[dict]) -> None:
+    """Refuse, before anything runs, a ``--only`` glob that can match no trial of the item. A trial id that
+    holds an earlier stage's output (``encoder.checkpoint=<output 0 of stage pretrain>``) is known only once
+    that stage ran; while the item has such ids a glob is let through, and checked again at the end."""
+    trials = [t for p in planned if p["stage"]["kind"] == "sweep" for t in p["runs"]]
+    if not only or any("<output" in t["id"] for t in trials):
+        return
+    for glob in only_globs(only):
+        if not matching([glob], trials):
+            raise config.ConfigError(f"--only {glob!r} matches no trial of this item; trial ids look like "
+                                     f"{trials[0]['id'] if trials else 'name/seed1'}")
+
+
+def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, state: dict,
+              progress: dict | None = None) -> list[str] | None:
+    """Run (or skip) one stage; its outputs, or None when it did not finish (failed or stopped). Under
+    ``--only`` a sweep stage runs the trials its matching globs pick; when those finished, its outputs are
+    returned for the later stages, and ``progress`` gains ``partial`` (the item is not whole yet) and the
+    globs that ``matched``."""
+    progress = {} if progress is None else progress
     st, where = planned["stage"], planned["dir"]
     overrides = resolve(st["overrides"], outputs)
     if st["kind"] == "sweep":
+        from fnmatch import fnmatchcase
+
         trials = sweep.expand_grid(st["presets"], sweep.parse_seeds(st["seeds"]), overrides)
         found = [str(where / name) for name in dict.fromkeys(t["name"] for t in trials)]
         known = {t["id"]: t for t in (sweep.read_manifest(where) or {}).get("trials", [])}
+        only, chosen = getattr(args, "only", ""), trials
+        picked = matching(only_globs(only), trials)
+        progress.setdefault("matched", set()).update(picked)
         if all(known.get(t["id"], {}).get("status") == "finished" and known[t["id"]]["overrides"] == t["overrides"]
                for t in trials):
             print(f"stage {st['name']}: all {len(trials)} trials finished, skipped", file=sys.stderr)
             return found
-        code, last = call(commands(planned, overrides, args.workers, args.retry_failed, getattr(args, "only", ""))[0],
+        if only:
+            if not picked:
+                progress["partial"] = True
+                print(f"stage {st['name']}: no trial matches --only, passed over", file=sys.stderr)
+                return found
+            only = ",".join(picked)
+            chosen = [t for t in trials if any(fnmatchcase(t["id"], g) for g in picked)]
+        code, last = call(commands(planned, overrides, args.workers, args.retry_failed, only)[0],
                           out, state, st["name"])
         status = {t["id"]: t.get("status") for t in (sweep.read_manifest(where) or {}).get("trials", [])}
-        if code == 0 and all(status.get(t["id"]) == "finished" for t in trials):
-            mark(out, state, st["name"], "finished")
+        if code == 0 and all(status.get(t["id"]) == "finished" for t in chosen):
+            if all(status.get(t["id"]) == "finished" for t in trials):
+                mark(out, state, st["name"], "finished")
+            else:
+                progress["partial"] = True
             return found
         if code == 2:  # bad input, nothing ran
             mark(out, state, st["name"], "failed", last)
@@ -316,10 +361,20 @@ def main(args: argparse.Namespace) -> int:
                                  tuple(r for p in planned for r in p["runs"] if "epochs" in r))]), file=sys.stderr)
     if args.dry_run:
         return 0
+    check_only(getattr(args, "only", ""), planned)
     outputs: dict[str, list[str]] = {}
+    progress: dict = {}
     for p in planned:
-        found = run_stage(p, outputs, args, out, state)
+        found = run_stage(p, outputs, args, out, state, progress)
         if found is None:
             return 1
         outputs[p["stage"]["name"]] = found
+    unmatched = [g for g in only_globs(getattr(args, "only", "")) if g not in progress.get("matched", set())]
+    if unmatched:
+        raise config.ConfigError(f"--only {unmatched[0]!r} matched no trial of this item (see `visrep sweep "
+                                 f"--status` in its stage dirs for the trial ids)")
+    if progress.get("partial"):
+        print(f"visrep reproduce: --only ran part of {args.item}; the report waits for the rest (re-run without "
+              f"--only)", file=sys.stderr)
+        return 0
     return cli.main(report_argv) if report_argv else 0  # an item of runs only (no sweep): nothing to report
