@@ -188,6 +188,15 @@ def test_staged_item_runs_end_to_end_then_a_rerun_runs_nothing(tmp_path, monkeyp
     assert err.count("skipped") == 5, err  # expert, two pretrainings, two sweeps
 
 
+def test_the_mechanism_item_keeps_its_replays_so_extend_can_resume_finished_arms(tmp_path, capsys):
+    """issue 29: the arms still rising at 30k frames go on to 60k with ``--extend 60000``; the sweep keeps
+    each finished trial's replay for it, and the flag reaches the sweep."""
+    assert cli.main(["reproduce", "aic/mechanism-cartpole", "--dry-run", "--extend", "60000",
+                     "--out", str(tmp_path / "m")]) == 0
+    (line,) = [x for x in capsys.readouterr().err.splitlines() if x.startswith("will run: visrep sweep")]
+    assert line.endswith("--extend 60000 --keep-replay"), line
+
+
 def test_an_only_glob_that_matches_no_trial_is_refused_before_anything_runs(tmp_path, capsys):
     assert cli.main(["reproduce", "debug/augment", "--out", str(tmp_path / "aug"), "--only", "nope*"]) == 2
     assert "--only 'nope*' matches no trial of this item" in capsys.readouterr().err

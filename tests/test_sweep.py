@@ -181,6 +181,34 @@ def test_killed_worker_resumes_from_its_checkpoint_failed_trial_waits_for_retry(
     assert status["debug-init_from=/seed1"]["attempts"] == 2 and failed["attempts"] == 1
 
 
+def test_extend_resumes_finished_trials_to_the_larger_budget_and_refuses_what_it_cannot(tmp_path):
+    """``--extend FRAMES``: a finished trial (its replay kept) is queued again and resumes from its newest
+    checkpoint to the new budget, in the same run dir; a smaller budget and a trial whose replay was dropped
+    are refused in one line before anything runs."""
+    out = tmp_path / "sw"
+    first = _sweep(out, "--keep-replay")
+    assert first.wait(timeout=240) == 0, first.communicate()[0][-2000:]
+    run = out / "debug" / "seed1"
+    assert [int(r["frame"]) for r in read_csv(run / "eval.csv")] == [0, 200, 400]
+    made = (run / "manifest.json").read_bytes()
+    longer = _sweep(out, "--keep-replay", "--extend", "600")
+    log = longer.communicate(timeout=240)[0]
+    assert longer.returncode == 0 and "1 to run (1 resumed)" in log, log
+    assert [int(r["frame"]) for r in read_csv(run / "eval.csv")] == [0, 200, 400, 600]  # nothing logged twice
+    assert (run / "manifest.json").read_bytes() == made  # the same run dir went on
+    (trial,) = json.loads((out / sweep.MANIFEST).read_text())["trials"]
+    assert (trial["status"], trial["frames"], trial["extend"], trial["frame"]) == ("finished", 600, 600, 600)
+
+    done = {"id": "debug/seed1", "status": "finished", "frame": 400, "overrides": [], "replay_dropped_bytes": 10}
+    with pytest.raises(ConfigError, match="below trial debug/seed1's budget of 400"):
+        sweep.extend_trial(dict(done), 400, 300)
+    with pytest.raises(ConfigError, match="its replay was dropped.*--keep-replay"):
+        sweep.extend_trial(dict(done), 400, 800)
+    kept = {**done, "replay_dropped_bytes": 0}
+    sweep.extend_trial(kept, 400, 800)
+    assert (kept["status"], kept["extend"]) == ("pending", 800)
+
+
 @pytest.mark.skipif(__import__("importlib").util.find_spec("ray") is None,
                     reason="Ray backend test needs ray: pip install 'visrep[ray]'")
 def test_ray_backend_runs_the_grid_on_a_local_two_cpu_ray(tmp_path):

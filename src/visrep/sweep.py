@@ -147,6 +147,27 @@ def merge_manifest(old: dict[str, Any] | None, trials: list[dict[str, Any]], com
     return {"version": 1, "command": command, "trials": merged}
 
 
+def extend_trial(trial: dict[str, Any], budget: int, frames: int) -> None:
+    """``--extend FRAMES``: the trial runs to ``frames`` instead of its config's ``budget``; a finished one is
+    queued again to resume from its newest checkpoint. Its id and overrides stay (the run dir is the same
+    experiment, run longer); ``extend`` in the manifest holds the raised budget and every later attempt
+    loads it. A budget below the trial's own, or a finished off-policy trial whose replay was dropped (a
+    sweep drops it unless ``--keep-replay``), is refused in one line."""
+    if frames < max(budget, int(trial.get("extend", 0))):
+        raise ConfigError(f"--extend {frames} is below trial {trial['id']}'s budget of "
+                          f"{max(budget, int(trial.get('extend', 0)))} frames; give a larger one")
+    if frames == budget:
+        return
+    if trial["status"] == "finished" and trial.get("frame", 0) < frames:
+        if trial.get("replay_dropped_bytes") and "checkpoint_replay=false" not in trial["overrides"]:
+            raise ConfigError(f"trial {trial['id']} finished and its replay was dropped (a sweep keeps it only with "
+                              f"--keep-replay), so it cannot resume as it was; run the sweep again in a new --out "
+                              f"dir with --keep-replay, or go on alone from an empty buffer: visrep train --resume "
+                              f"RUN_DIR frames={frames} checkpoint_replay=false")
+        trial.update(status="pending", error="")
+    trial["extend"] = frames
+
+
 # ---------------------------------------------------------------------------- resume rules
 def has_checkpoint(run_dir: Path) -> bool:
     from visrep.checkpoint import list_checkpoints
@@ -316,7 +337,8 @@ def execute(sweep_dir: Path, trial: dict[str, Any], action: str, threads: int) -
     from visrep.train.dispatch import run
 
     run_dir = Path(sweep_dir) / trial["id"]
-    extra = [f"torch_threads={threads}", "progress=false"]
+    extra = [f"torch_threads={threads}", "progress=false", *([f"frames={trial['extend']}"] if trial.get("extend")
+                                                             else [])]
     if not any(item.startswith("keep_replays=") for item in trial["overrides"]):
         extra.append("keep_replays=1")  # a sweep's retention: the replay only in the newest checkpoint
     if action == "auto":  # a retried Ray task: whatever its run dir holds now

@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=Path, default=Path("runs"), help="earlier runs to take speeds from")
     parser.add_argument("--dry-run", action="store_true", help="list the plan and its cost, run nothing")
     parser.add_argument("--retry-failed", action="store_true", help="run a failed stage (and failed trials) again")
+    parser.add_argument("--extend", type=int, default=0, metavar="FRAMES", help="sweep stages: raise every trial's "
+                        "budget to FRAMES, finished trials resumed from their checkpoints (visrep sweep --extend)")
     parser.add_argument("--only", default="", help="sweep stages: run only trials matching these comma-separated "
                         "globs, in order (visrep sweep --only); each sweep stage takes the globs that match its "
                         "trials and a stage that matches none is passed over; the report waits for the rest")
@@ -54,7 +56,7 @@ def stages_of(item: str, scale: str) -> list[dict]:
     if "stages" in spec:
         return spec["stages"]
     return [{"name": "sweep", "kind": "sweep", "presets": spec["presets"], "seeds": spec["seeds"],
-             "overrides": spec["overrides"], "root": True}]
+             "overrides": spec["overrides"], "root": True, "keep_replay": spec.get("keep_replay", False)}]
 
 
 def stage_dir(out: Path, stage: dict) -> Path:
@@ -136,12 +138,13 @@ def plan(item: str, scale: str) -> tuple[dict, list[dict]]:
 
 
 def commands(planned: dict, overrides: list[str], workers: int, retry_failed: bool = False,
-             only: str = "") -> list[list[str]]:
+             only: str = "", extend: int = 0) -> list[list[str]]:
     """The ``visrep`` argv of a stage: one sweep, or one run per preset."""
     st, where = planned["stage"], str(planned["dir"])
     if st["kind"] == "sweep":
         return [["sweep", *st["presets"], "--seeds", st["seeds"], *overrides, "--out", where, "--workers",
-                 str(workers), *(["--retry-failed"] if retry_failed else []), *(["--only", only] if only else [])]]
+                 str(workers), *(["--retry-failed"] if retry_failed else []), *(["--only", only] if only else []),
+                 *(["--extend", str(extend)] if extend else []), *(["--keep-replay"] if st.get("keep_replay") else [])]]
     return [[st["kind"], preset, *overrides, f"runs_dir={where}"] for preset in st["presets"]]
 
 
@@ -283,8 +286,9 @@ def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, sta
         only, chosen = getattr(args, "only", ""), trials
         picked = matching(only_globs(only), trials)
         progress.setdefault("matched", set()).update(picked)
+        extend = getattr(args, "extend", 0)
         if all(known.get(t["id"], {}).get("status") == "finished" and known[t["id"]]["overrides"] == t["overrides"]
-               for t in trials):
+               and known[t["id"]].get("frame", 0) >= extend for t in trials):
             print(f"stage {st['name']}: all {len(trials)} trials finished, skipped", file=sys.stderr)
             return found
         if only:
@@ -294,7 +298,7 @@ def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, sta
                 return found
             only = ",".join(picked)
             chosen = [t for t in trials if any(fnmatchcase(t["id"], g) for g in picked)]
-        code, last = call(commands(planned, overrides, args.workers, args.retry_failed, only)[0],
+        code, last = call(commands(planned, overrides, args.workers, args.retry_failed, only, extend)[0],
                           out, state, st["name"])
         status = {t["id"]: t.get("status") for t in (sweep.read_manifest(where) or {}).get("trials", [])}
         if code == 0 and all(status.get(t["id"]) == "finished" for t in chosen):
@@ -353,7 +357,8 @@ def main(args: argparse.Namespace) -> int:
                                      f"fix the cause, then re-run with --retry-failed")
     stand_ins = {p["stage"]["name"]: [f"<output of stage {p['stage']['name']}>"] for p in planned}
     listed = [argv for p in planned for argv in commands(p, resolve(p["stage"]["overrides"], stand_ins), args.workers,
-                                                         args.retry_failed, getattr(args, "only", ""))]
+                                                         args.retry_failed, getattr(args, "only", ""),
+                                                         getattr(args, "extend", 0))]
     print(f"{args.item} ({args.scale}): {study['about']}", file=sys.stderr)
     print("\n".join([*(("will run: " if i == 0 else "then:     ") + "visrep " + " ".join(argv)
                        for i, argv in enumerate([*listed, *([report_argv] if report_argv else [])])), "cost:",

@@ -235,7 +235,10 @@ STUDIES: dict[str, dict] = {
                               ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18")],
                   "seeds": "1-5",
                   "overrides": ["frames=30000", "precision=fp32", "channels_last=true",
-                                "trajectory_every_frames=2500", "torch_threads=1"]},
+                                "trajectory_every_frames=2500", "torch_threads=1"],
+                  # the arms still rising at 30k go on to 60k (issue 29): `reproduce ... --extend 60000` resumes
+                  # finished trials, which needs their replay (a sweep drops it by default)
+                  "keep_replay": True},
         "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in
                               ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18")],
                   "seeds": "1-5",

@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print the live table of the sweep in DIR (from its manifest) and exit")
     parser.add_argument("--only", default="", help="run only trials whose id matches these comma-separated globs, "
                         "in their order (e.g. 'aic-*/seed4,sac-*')")
+    parser.add_argument("--extend", type=int, default=0, metavar="FRAMES",
+                        help="raise every trial's budget to FRAMES: finished trials resume from their newest "
+                        "checkpoint (off-policy ones need the replay the first run kept: --keep-replay)")
     parser.add_argument("--poll", type=float, default=1.0, help=argparse.SUPPRESS)
     # `visrep sweep debug --seeds 1-5 agent.augment=shift,crop`: overrides may follow the options
     parser.parse_args = lambda args=None, namespace=None: argparse.ArgumentParser.parse_intermixed_args(
@@ -65,9 +68,13 @@ def main(args: argparse.Namespace) -> int:
                                     ["visrep", "sweep", *sys.argv[2:]])
     share = sweep.thread_share(args.workers, os.cpu_count() or 1)
     disk = {}
+    if args.extend < 0:
+        raise config.ConfigError(f"--extend {args.extend}: give the frame budget to extend the trials to")
     for trial in manifest["trials"]:  # a typo fails here, in one line, before any trial starts
         cfg = config.load(trial["preset"], trial["overrides"])
-        trial["frames"] = cfg.frames
+        if args.extend:
+            sweep.extend_trial(trial, cfg.frames, args.extend)
+        trial["frames"] = max(cfg.frames, trial.get("extend", 0))
         trial["threads"] = sweep.trial_threads(trial, share, cfg.torch_threads)
         disk[trial["id"]] = sweep.expected_disk(cfg.replace(keep_replays=cfg.keep_replays or 1))
     for trial in manifest["trials"]:  # two workers in one run dir would interleave its checkpoints
