@@ -199,6 +199,12 @@ def test_extend_resumes_finished_trials_to_the_larger_budget_and_refuses_what_it
     (trial,) = json.loads((out / sweep.MANIFEST).read_text())["trials"]
     assert (trial["status"], trial["frames"], trial["extend"], trial["frame"]) == ("finished", 600, 600, 600)
 
+    both = _sweep(out, "--seeds", "1-2", "--keep-replay", "--extend", "800", "--only", "debug/seed2")
+    log = both.communicate(timeout=240)[0]  # --only: seed 2 runs to 800, seed 1 stays at 600
+    assert both.returncode == 0, log
+    trials = {t["id"]: t for t in json.loads((out / sweep.MANIFEST).read_text())["trials"]}
+    assert (trials["debug/seed1"]["frame"], trials["debug/seed2"]["frame"]) == (600, 800), trials
+
     done = {"id": "debug/seed1", "status": "finished", "frame": 400, "overrides": [], "replay_dropped_bytes": 10}
     with pytest.raises(ConfigError, match="below trial debug/seed1's budget of 400"):
         sweep.extend_trial(dict(done), 400, 300)

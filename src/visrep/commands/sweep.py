@@ -41,8 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", default="", help="run only trials whose id matches these comma-separated globs, "
                         "in their order (e.g. 'aic-*/seed4,sac-*')")
     parser.add_argument("--extend", type=int, default=0, metavar="FRAMES",
-                        help="raise every trial's budget to FRAMES: finished trials resume from their newest "
-                        "checkpoint (off-policy ones need the replay the first run kept: --keep-replay)")
+                        help="raise the budget of every trial (with --only: of the trials it picks) to FRAMES: "
+                        "finished trials resume from their newest checkpoint (off-policy ones need the replay "
+                        "the first run kept: --keep-replay)")
     parser.add_argument("--poll", type=float, default=1.0, help=argparse.SUPPRESS)
     # `visrep sweep debug --seeds 1-5 agent.augment=shift,crop`: overrides may follow the options
     parser.parse_args = lambda args=None, namespace=None: argparse.ArgumentParser.parse_intermixed_args(
@@ -70,9 +71,11 @@ def main(args: argparse.Namespace) -> int:
     disk = {}
     if args.extend < 0:
         raise config.ConfigError(f"--extend {args.extend}: give the frame budget to extend the trials to")
+    # --extend raises the trials --only picks (every trial without --only)
+    extended = {t["id"] for t, _ in sweep.select([(t, "") for t in manifest["trials"]], getattr(args, "only", ""))}
     for trial in manifest["trials"]:  # a typo fails here, in one line, before any trial starts
         cfg = config.load(trial["preset"], trial["overrides"])
-        if args.extend:
+        if args.extend and trial["id"] in extended:
             sweep.extend_trial(trial, cfg.frames, args.extend)
         trial["frames"] = max(cfg.frames, trial.get("extend", 0))
         trial["threads"] = sweep.trial_threads(trial, share, cfg.torch_threads)
