@@ -198,6 +198,8 @@ def test_the_mechanism_item_keeps_its_replays_so_extend_can_resume_finished_arms
 
 
 def test_an_only_glob_that_matches_no_trial_is_refused_before_anything_runs(tmp_path, capsys):
+    assert cli.main(["reproduce", "debug/augment", "--out", str(tmp_path / "aug"), "--only", "nope*", "--dry-run"]) == 2
+    assert "matches no trial" in capsys.readouterr().err
     assert cli.main(["reproduce", "debug/augment", "--out", str(tmp_path / "aug"), "--only", "nope*"]) == 2
     assert "--only 'nope*' matches no trial of this item" in capsys.readouterr().err
     assert not (tmp_path / "aug").exists()

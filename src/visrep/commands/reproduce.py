@@ -355,6 +355,7 @@ def main(args: argparse.Namespace) -> int:
         if record.get("status") == "failed" and not args.retry_failed:
             raise config.ConfigError(f"stage '{p['stage']['name']}' failed on an earlier run ({record['error']}); "
                                      f"fix the cause, then re-run with --retry-failed")
+    check_only(getattr(args, "only", ""), planned)  # a dry run checks the globs too
     stand_ins = {p["stage"]["name"]: [f"<output of stage {p['stage']['name']}>"] for p in planned}
     listed = [argv for p in planned for argv in commands(p, resolve(p["stage"]["overrides"], stand_ins), args.workers,
                                                          args.retry_failed, getattr(args, "only", ""),
@@ -366,7 +367,6 @@ def main(args: argparse.Namespace) -> int:
                                  tuple(r for p in planned for r in p["runs"] if "epochs" in r))]), file=sys.stderr)
     if args.dry_run:
         return 0
-    check_only(getattr(args, "only", ""), planned)
     outputs: dict[str, list[str]] = {}
     progress: dict = {}
     for p in planned:
