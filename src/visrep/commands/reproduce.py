@@ -278,8 +278,6 @@ def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, sta
     st, where = planned["stage"], planned["dir"]
     overrides = resolve(st["overrides"], outputs)
     if st["kind"] == "sweep":
-        from fnmatch import fnmatchcase
-
         trials = sweep.expand_grid(st["presets"], sweep.parse_seeds(st["seeds"]), overrides)
         found = [str(where / name) for name in dict.fromkeys(t["name"] for t in trials)]
         known = {t["id"]: t for t in (sweep.read_manifest(where) or {}).get("trials", [])}
@@ -297,7 +295,7 @@ def run_stage(planned: dict, outputs: dict[str, list[str]], args, out: Path, sta
                 print(f"stage {st['name']}: no trial matches --only, passed over", file=sys.stderr)
                 return found
             only = ",".join(picked)
-            chosen = [t for t in trials if any(fnmatchcase(t["id"], g) for g in picked)]
+            chosen = [t for t, _ in sweep.select([(t, "") for t in trials], only)]  # the sweep's own choice
         code, last = call(commands(planned, overrides, args.workers, args.retry_failed, only, extend)[0],
                           out, state, st["name"])
         status = {t["id"]: t.get("status") for t in (sweep.read_manifest(where) or {}).get("trials", [])}
