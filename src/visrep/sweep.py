@@ -153,9 +153,10 @@ def extend_trial(trial: dict[str, Any], budget: int, frames: int) -> None:
     experiment, run longer); ``extend`` in the manifest holds the raised budget and every later attempt
     loads it. A budget below the trial's own, or a finished off-policy trial whose replay was dropped (a
     sweep drops it unless ``--keep-replay``), is refused in one line."""
-    if frames < max(budget, int(trial.get("extend", 0))):
-        raise ConfigError(f"--extend {frames} is below trial {trial['id']}'s budget of "
-                          f"{max(budget, int(trial.get('extend', 0)))} frames; give a larger one")
+    current = max(budget, int(trial.get("extend", 0)))
+    if frames < current:
+        raise ConfigError(f"--extend {frames} is below trial {trial['id']}'s budget of {current} frames; "
+                          f"give a larger one")
     if frames == budget:
         return
     if trial["status"] == "finished" and trial.get("frame", 0) < frames:
