@@ -150,3 +150,31 @@ def test_svea_refuses_extra_critic_views():
     agent.cfg = dataclasses.replace(agent.cfg, svea=True)
     views, weights = agent._critic_views(batch().obs)
     assert views.shape[0] == 2 * 8 and weights == [agent.cfg.svea_alpha, agent.cfg.svea_beta]
+
+
+@pytest.mark.parametrize("preset,obs,space", [
+    ("aic/cartpole_swingup-sac-random-resnet18-quick", (9, 84, 84), SPACE),
+    ("vizdoom/medikit-dqn-random-quick", (9, 64, 64), gym.spaces.Discrete(3)),
+])
+def test_random_encoder_controls_train_their_heads_on_an_encoder_that_never_moves(preset, obs, space):
+    """Issue 29's controls: the heavy encoder frozen at initialisation (BatchNorm on its initial running
+    statistics) from the preset alone; an update moves the heads, not one encoder value."""
+    from visrep import config
+    from visrep.train.builders import build_agent
+
+    cfg = config.load(preset, ["agent.batch_size=4", "precision=fp32"])
+    torch.manual_seed(0)
+    agent = build_agent(cfg, obs, space, torch.device("cpu"))
+    assert agent.frozen and not agent.encoder.training
+    g = torch.Generator().manual_seed(0)
+    o = torch.randint(0, 256, (4, *obs), dtype=torch.uint8, generator=g)
+    action = (torch.rand(4, 2, generator=g) * 2 - 1) if space.shape else torch.randint(0, space.n, (4,), generator=g)
+    b = Batch(obs=o, action=action, reward=torch.rand(4, 1, generator=g), discount=torch.full((4, 1), 0.99),
+              next_obs=o.roll(1, 0))
+    encoder = snapshot(agent.encoder)
+    heads = {name: snapshot(getattr(agent, name)) for name in ("critic", "actor", "q") if hasattr(agent, name)}
+    assert heads
+    for step in range(1, 4):
+        agent.update(b, step=step)
+    assert not changed(encoder, agent.encoder), "the control's encoder must stay at its initialisation"
+    assert all(changed(before, getattr(agent, name)) for name, before in heads.items()), "the heads learn"

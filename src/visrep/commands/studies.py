@@ -11,6 +11,10 @@ _CURL_TASKS = ("cartpole_swingup", "reacher_easy", "walker_walk", "cheetah_run",
 _VIZDOOM = ("dqn", "dqn-conv4", "drq", "aic-dqn", "deepmdp", "curl", "svea")
 _SSL = ("byol", "simclr", "vicreg")
 _AIC_FIG6 = ("aic", "aic-no-trans", "sac-aux", "deepmdp", "dbc")
+# aic/mechanism-cartpole's arms A-E of issue 29 (heavy first, so an interrupted sweep has whole arms to
+# compare), then F, a control the study does not run: SAC on the same ResNet-18 frozen at initialisation
+_MECHANISM_ARMS = ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18",
+                   "sac-random-resnet18")
 _AIC_FIG8 = ("sac", "sac-aux", "aic")
 _CARRACING_PRETRAIN = ("vae", "vae-frameskip", "infomax", "infomax-action")
 
@@ -226,21 +230,20 @@ STUDIES: dict[str, dict] = {
         "about": "AIC's mechanism at CPU scale (issue 29): on cartpole_swingup from pixels, does AIC with the paper's "
                  "defaults recover what the heavy encoder costs SAC? SAC quarter-width ResNet-18 (expected to "
                  "degrade), AIC with the same ResNet-18, AIC w/o L_trans, AIC with initial decoupling only, and SAC "
-                 "Conv-4 as the light reference; IQM with 95 % CIs, P(AIC > SAC), the oscillation indicator and the "
-                 "weight-space path of each run's encoder",
+                 "Conv-4 as the light reference, and SAC on the ResNet-18 frozen at initialisation as a control; "
+                 "IQM with 95 % CIs, P(AIC > SAC), the oscillation indicator and the weight-space path of each "
+                 "run's encoder",
         "report": ["--stats", "--oscillation", "--trajectory"],
         # precision: fp32 + channels_last, the fastest path on an AVX2-only CPU, where bf16 runs 5-70x slower
         # (docs/results.md); the heavy arms first, so an interrupted sweep has complete arms to compare
-        "quick": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in
-                              ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18")],
+        "quick": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in _MECHANISM_ARMS],
                   "seeds": "1-5",
                   "overrides": ["frames=30000", "precision=fp32", "channels_last=true",
                                 "trajectory_every_frames=2500", "torch_threads=1"],
                   # the arms still rising at 30k go on to 60k (issue 29): `reproduce ... --extend 60000` resumes
                   # finished trials, which needs their replay (a sweep drops it by default)
                   "keep_replay": True},
-        "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in
-                              ("sac-resnet18", "aic-resnet18", "aic-no-trans-resnet18", "sac", "initial-resnet18")],
+        "paper": {"presets": [f"aic/cartpole_swingup-{m}-quick" for m in _MECHANISM_ARMS],
                   "seeds": "1-5",
                   "overrides": ["frames=500000", "eval_every_frames=10000", "trajectory_every_frames=10000"]},
     },
