@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # issue 29: arm A of aic/mechanism-cartpole (SAC, Conv-4, the one arm still rising at 30k) to 60k frames, 5 seeds,
-# WORKERS=2 runs two seeds side by side (the 21st session). Fresh (the 30k run dirs were lost with a change of machine kind); the item's settings, eval every 5k frames
-# (so the 30k point is on the way); re-running this resumes. One trial at a time, one thread.
+# fresh (the 30k run dirs were lost with a change of machine kind); the item's settings, eval every 5k frames
+# (so the 30k point is on the way); re-running this resumes. One thread a trial; WORKERS=2 runs two side by side.
 set -euo pipefail
 export MUJOCO_GL=egl PYTHONPATH=/work/drq-run/src
 cd /work/drq-run
