@@ -78,3 +78,16 @@ def test_refuses_a_run_without_the_indicator_and_mixed_windows(tmp_path):
     b = write_run(tmp_path, "b", 1, "train.csv", [2.0], window=50)
     with pytest.raises(ConfigError, match="different oscillation windows"):
         osc.build([a, b], ["a", "b"])
+
+
+def test_runs_on_a_frozen_encoder_are_passed_over_and_named(tmp_path):
+    write_run(tmp_path, "sac", 1, "train.csv", [2.0, 4.0])
+    frozen = write_run(tmp_path, "random", 1, None, [])  # no indicator: its encoder had no gradient
+    (frozen / "config.yaml").write_text("run_name: random\nseed: 1\nagent:\n  oscillation_window: 100\n"
+                                        "encoder:\n  freeze: true\n")
+    out = tmp_path / "report"
+    assert main(["report", str(tmp_path / "sac"), str(tmp_path / "random"), "--oscillation", "--out", str(out)]) == 0
+    assert set(json.loads((out / "oscillation.json").read_text())) == {"sac"}
+    assert "Passed over (frozen encoder: no gradient, no indicator): random" in (out / "oscillation.md").read_text()
+    png, summary, table = osc.report([frozen], ["random"], tmp_path / "only")  # nothing to plot: said, not failed
+    assert png is None and summary is None and "none. Passed over" in table and not (tmp_path / "only").exists()

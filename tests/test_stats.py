@@ -175,3 +175,30 @@ def test_imitation_rows_are_normalised_by_their_own_experts_return(tmp_path):
     assert abs(table[rows[0]["method"]]["cartpole_swingup"][1] - (100 - 21.9) / (421.9 - 21.9)) < 1e-12
     rl = [dict(rows[0], expert_return=None)]  # an RL run of the task: the published scale
     assert abs(stats.score_table(rl, scales)[rows[0]["method"]]["cartpole_swingup"][1] - (100 - 21.9) / 826.1) < 1e-12
+
+
+def test_an_external_method_named_as_a_runs_method_stays_apart(tmp_path):
+    """A recorded ``sac/resnet`` beside a run of ``sac/resnet`` (another experiment, same label): before
+    the fix the external seeds replaced the run's in the score table; now each keeps its own."""
+    runs = [fake_run(tmp_path / "runs", "sac", seed, [0.0, cartpole(0.5)], augment="none") for seed in (1, 2)]
+    rows = results.read_runs(runs)
+    method = rows[0]["method"]
+    external = tmp_path / "finals.csv"
+    external.write_text("method,task,seed,frame,hour,return\n" + "".join(
+        f"{method},cartpole_swingup,{s},100,,{cartpole(0.1)}\nother,cartpole_swingup,{s},100,,1\n" for s in (1, 2)))
+    merged = results.add_external(rows, external)
+    assert {r["method"] for r in merged} == {method, f"{method} (finals)", "other"}  # no clash, no rename
+    scores, _ = stats.score_matrices(merged, stats.load_scales())
+    np.testing.assert_allclose(scores[method], [[0.5], [0.5]])
+    np.testing.assert_allclose(scores[f"{method} (finals)"], [[0.1], [0.1]])
+
+
+def test_method_names_say_augment_objective_encoder_and_a_frozen_encoder():
+    assert results.method_name({"agent": {"name": "sac", "augment": "shift"}, "encoder": {"name": "conv"}}) == \
+        "sac-shift/conv"
+    assert results.method_name({"agent": {"name": "ppo"}, "objective": {"name": "vae"},
+                                "encoder": {"name": "conv6"}}) == "ppo+vae/conv6"
+    # a Random-CNN control is not the method that trains the same encoder
+    assert results.method_name({"agent": {"name": "sac", "augment": "none"},
+                                "encoder": {"name": "resnet", "freeze": True}}) == "sac/resnet-frozen"
+    assert results.method_name({"paradigm": "off_policy"}) == "off_policy"

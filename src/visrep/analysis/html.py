@@ -29,7 +29,7 @@ def stats_and_html(runs: list[Path], args: Any, groups: dict) -> str:
 
     rows = results.read_runs(runs, args.metric)
     for path in args.external:
-        rows += results.read_external(path)
+        rows = results.add_external(rows, path)
     results.write_rows(rows, args.out / "results.csv")
     text, computed = "", None
     try:

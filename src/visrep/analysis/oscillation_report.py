@@ -11,7 +11,8 @@ left the eval-return curves (mean ± std over seeds), right the indicator over f
 on the frames each series has, as a step function, with every seed's series thin). ``oscillation.json``
 / ``.md``: per experiment the seeds, T, the mean of the indicator over the run and over its last third
 of frames, and the final eval return. The indicator only compares runs at the same T (for independent
-gradients it grows like sqrt(T)); runs with different T are refused.
+gradients it grows like sqrt(T)); runs with different T are refused. A run whose encoder was frozen
+(``encoder.freeze: true``: no encoder gradient, so no indicator) is passed over and named under the table.
 """
 
 from __future__ import annotations
@@ -43,13 +44,22 @@ def read_series(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
                       "agent.oscillation_window=100 (or another T > 0) to record the oscillation indicator")
 
 
-def window_of(run_dir: Path) -> int:
-    """The run's T (agent.oscillation_window in config.yaml; 0 when unknown)."""
+def _config(run_dir: Path) -> dict:
     import yaml
 
     path = Path(run_dir) / "config.yaml"
-    data = yaml.safe_load(path.read_text()) if path.is_file() else {}
-    return int(((data or {}).get("agent") or {}).get("oscillation_window", 0) or 0)
+    return (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
+
+
+def window_of(run_dir: Path) -> int:
+    """The run's T (agent.oscillation_window in config.yaml; 0 when unknown)."""
+    return int((_config(run_dir).get("agent") or {}).get("oscillation_window", 0) or 0)
+
+
+def encoder_frozen(run_dir: Path) -> bool:
+    """Whether the run trained on a frozen encoder (``encoder.freeze`` in config.yaml): it has no encoder
+    gradient, so no indicator to read."""
+    return bool((_config(run_dir).get("encoder") or {}).get("freeze", False))
 
 
 def summarize(frames: np.ndarray, values: np.ndarray) -> dict[str, float]:
@@ -128,13 +138,22 @@ def plot(groups: dict[str, dict], out: Path, title: str = "") -> None:
     plt.close(fig)
 
 
-def report(runs: list[Path], names: list[str], out: Path, title: str = "") -> tuple[Path, Path, str]:
-    """Write oscillation.png / .json / .md into ``out``; returns the png, the json and the table."""
-    groups = build(runs, names)
+def report(runs: list[Path], names: list[str], out: Path, title: str = "") -> tuple[Path | None, Path | None, str]:
+    """Write oscillation.png / .json / .md into ``out``; returns the png, the json and the table. Runs on
+    a frozen encoder are passed over (named under the table); with nothing else left, only that line is
+    returned and no file is written."""
+    frozen = sorted({name for run, name in zip(runs, names) if encoder_frozen(run)})
+    kept = [(run, name) for run, name in zip(runs, names) if not encoder_frozen(run)]
+    passed_over = f"Passed over (frozen encoder: no gradient, no indicator): {', '.join(frozen)}\n"
+    if not kept:
+        return None, None, "Oscillation indicator: none. " + passed_over
+    groups = build([run for run, _ in kept], [name for _, name in kept])
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plot(groups, out / "oscillation.png", title)
     table = markdown(groups)
+    if frozen:
+        table += "\n" + passed_over
     (out / "oscillation.md").write_text(table)
     summary = {name: {k: v for k, v in g.items() if k != "runs"}
                | {"per_run": [{k: m[k] for k in ("run", "mean", "late_mean", "points")} for m in g["runs"]]}

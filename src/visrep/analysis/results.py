@@ -22,7 +22,9 @@ _EVAL_CORE = ("frame", "step", "return_mean")  # eval.csv columns the schema ren
 
 
 def method_name(cfg: dict[str, Any]) -> str:
-    """``agent[-augment][+objective]/encoder`` from a run's config, e.g. ``sac-shift/conv``, ``ppo+vae/conv``."""
+    """``agent[-augment][+objective]/encoder[-frozen]`` from a run's config, e.g. ``sac-shift/conv``,
+    ``ppo+vae/conv``, ``sac/resnet-frozen`` (``encoder.freeze``: the encoder never trained, another method
+    than the one that trains it)."""
     agent = cfg.get("agent") or {}
     name = str(agent.get("name", cfg.get("paradigm", "run")))
     augment = agent.get("augment")
@@ -31,7 +33,10 @@ def method_name(cfg: dict[str, Any]) -> str:
     objective = (cfg.get("objective") or {}).get("name")
     if objective and objective != "none":
         name += f"+{objective}"
-    encoder = (cfg.get("encoder") or {}).get("name")
+    encoder_cfg = cfg.get("encoder") or {}
+    encoder = encoder_cfg.get("name")
+    if encoder and encoder_cfg.get("freeze"):
+        encoder += "-frozen"
     return f"{name}/{encoder}" if encoder else name
 
 
@@ -113,6 +118,19 @@ def disambiguate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if key in cut:
             row["method"] = f"{row['method']} · {row['experiment'][cut[key]:] or row['experiment']}"
     return rows
+
+
+def add_external(rows: list[dict[str, Any]], path: Path) -> list[dict[str, Any]]:
+    """``rows`` and the external CSV's rows. An external method that shares a task with a method already
+    among ``rows`` (visrep's ``sac/resnet`` beside a recorded ``sac/resnet``) becomes ``method (<file
+    stem>)``, as its curves are named, so the statistics never pool the two, nor drop one's seeds."""
+    external = read_external(path)
+    taken = {(r["method"], r["task"]) for r in rows}
+    clash = {r["method"] for r in external if (r["method"], r["task"]) in taken}
+    for row in external:
+        if row["method"] in clash:
+            row["method"] = f"{row['method']} ({Path(path).stem})"
+    return rows + external
 
 
 def read_external(path: Path) -> list[dict[str, Any]]:

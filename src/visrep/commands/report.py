@@ -105,7 +105,7 @@ def main(args: argparse.Namespace) -> int:
 
         png, _, osc_table = oscillation_report.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
         table += "\n" + osc_table
-        print(f"wrote {png}")
+        print(f"wrote {png}" if png else osc_table.strip())
     if args.divergence:  # analysis/divergence_report.py
         from visrep.analysis import divergence_report
         from visrep.analysis.curves import experiment_name
