@@ -202,3 +202,30 @@ def test_method_names_say_augment_objective_encoder_and_a_frozen_encoder():
     assert results.method_name({"agent": {"name": "sac", "augment": "none"},
                                 "encoder": {"name": "resnet", "freeze": True}}) == "sac/resnet-frozen"
     assert results.method_name({"paradigm": "off_policy"}) == "off_policy"
+
+
+def test_same_named_runs_with_other_settings_are_other_experiments(tmp_path):
+    """Two sweeps of one preset, one with ``agent.reward_scale=0.01``: same run_name and method, so before
+    the fix their seeds pooled in the curves and the statistics. Settings that only say how a run was
+    carried out (threads, checkpoints) do not split an experiment."""
+    import yaml
+
+    from visrep.analysis.curves import experiment_names, group_runs
+
+    runs = []
+    for root, scale, threads, value in (("plain", 1.0, 1, 0.2), ("plain", 1.0, 2, 0.4), ("scaled", 0.01, 1, 0.8)):
+        seed = len(runs) + 1
+        run = fake_run(tmp_path / root, "sac", seed, [0.0, cartpole(value)])
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        cfg["agent"]["reward_scale"], cfg["torch_threads"] = scale, threads
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+        runs.append(run)
+    names = experiment_names(runs)
+    base = "sac-shift-cartpole_swingup"
+    assert [names[r] for r in runs] == [f"{base} [agent.reward_scale=1.0]"] * 2 + [f"{base} [agent.reward_scale=0.01]"]
+    assert sorted(len(m) for m in group_runs(runs).values()) == [1, 2]
+    rows = results.read_runs(runs)
+    scores, _ = stats.score_matrices(rows, stats.load_scales())
+    assert sorted(scores) == ["sac-shift/conv · [agent.reward_scale=0.01]", "sac-shift/conv · [agent.reward_scale=1.0]"]
+    np.testing.assert_allclose(sorted(scores["sac-shift/conv · [agent.reward_scale=1.0]"].ravel()), [0.2, 0.4])
+    assert experiment_names(runs[:2]) == {runs[0]: base, runs[1]: base}  # threads alone: one experiment

@@ -35,10 +35,57 @@ def experiment_name(run_dir: Path) -> str:
     return run_dir.parent.parent.name
 
 
+# config keys that say how a run was carried out, not what it learns: runs that differ only in these (and
+# their seed) are seeds of one experiment
+PLUMBING = frozenset({"seed", "run_name", "runs_dir", "device", "progress", "tensorboard", "torch_threads",
+                      "flush_denormal", "frames", "log_every_frames", "eval_every_frames", "checkpoint_every_frames",
+                      "keep_checkpoints", "keep_replays", "checkpoint_replay", "save_video", "trajectory_every_frames"})
+
+
+def _flat(data: dict, prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = repr(value)
+    return out
+
+
+def _settings(run_dir: Path) -> dict[str, str]:
+    """The run's config.yaml flattened (``agent.reward_scale`` -> its value), plumbing keys left out."""
+    import yaml
+
+    path = Path(run_dir) / "config.yaml"
+    data = (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
+    return {k: v for k, v in _flat(data).items() if k.split(".")[0] not in PLUMBING}
+
+
+def experiment_names(runs: list[Path]) -> dict[Path, str]:
+    """Each run's experiment: its ``experiment_name``; where runs of one name were trained with different
+    settings (two sweeps of one preset, one with ``agent.reward_scale=0.01``), the name gains the settings
+    that tell them apart, ``name [agent.reward_scale=0.01]``, so curves and statistics never pool them."""
+    by_name: dict[str, list[Path]] = defaultdict(list)
+    for run in runs:
+        by_name[experiment_name(run)].append(run)
+    names: dict[Path, str] = {}
+    for name, members in by_name.items():
+        settings = {run: _settings(run) for run in members}
+        keys = sorted({k for s in settings.values() for k in s})
+        varying = [k for k in keys if len({s.get(k) for s in settings.values()}) > 1]
+        for run in members:
+            if not varying:
+                names[run] = name
+                continue
+            shown = [f"{k}={settings[run].get(k, '-')}".replace("'", "") for k in varying[:3]]
+            names[run] = f"{name} [{', '.join(shown)}{', ...' if len(varying) > 3 else ''}]"
+    return names
+
+
 def group_runs(runs: list[Path]) -> dict[str, list[Path]]:
     groups: dict[str, list[Path]] = defaultdict(list)
-    for run in runs:
-        groups[experiment_name(run)].append(run)
+    for run, name in experiment_names(runs).items():
+        groups[name].append(run)
     return dict(groups)
 
 

@@ -60,9 +60,10 @@ def hours_at(run_dir: Path, frames: np.ndarray) -> np.ndarray:
     return np.interp(frames, np.concatenate([[0.0], logged]), np.concatenate([[0.0], seconds])) / 3600
 
 
-def run_rows(run_dir: Path, metric: str = "return_mean") -> list[dict[str, Any]]:
+def run_rows(run_dir: Path, metric: str = "return_mean", experiment: str | None = None) -> list[dict[str, Any]]:
     """Every evaluation of one run dir in the schema; ``metric`` becomes ``return``, other eval.csv
-    columns (``return_std``, ``length_mean``, a paradigm's extras) are kept under their names."""
+    columns (``return_std``, ``length_mean``, a paradigm's extras) are kept under their names.
+    ``experiment``: the run's experiment among others (``curves.experiment_names``); default its own name."""
     import yaml
 
     from visrep.analysis.curves import experiment_name
@@ -73,7 +74,8 @@ def run_rows(run_dir: Path, metric: str = "return_mean") -> list[dict[str, Any]]
     frames = np.array([float(r["frame"]) for r in evals])
     hours = hours_at(run_dir, frames)
     method, task, seed = method_name(cfg), task_name(cfg), int(cfg.get("seed", 0))
-    experiment = experiment_name(Path(run_dir))  # the curves' grouping: run_name, else the run's folder
+    if experiment is None:  # the curves' grouping: run_name, else the run's folder
+        experiment = experiment_name(Path(run_dir))
     expert = expert_return(Path(run_dir))  # imitation runs: their own expert's return normalises them
     rows = []
     for row, hour in zip(evals, hours):
@@ -98,7 +100,10 @@ def expert_return(run_dir: Path) -> float | None:
 
 def read_runs(runs: list[Path], metric: str = "return_mean") -> list[dict[str, Any]]:
     """Every run's rows (``run_rows``), with methods that would merge distinct experiments told apart."""
-    return disambiguate([row for run in runs for row in run_rows(run, metric)])
+    from visrep.analysis.curves import experiment_names
+
+    names = experiment_names(runs)
+    return disambiguate([row for run in runs for row in run_rows(run, metric, names[run])])
 
 
 def disambiguate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -184,10 +189,13 @@ def curves(rows: list[dict[str, Any]]) -> dict[str, dict]:
 
 
 def _token_prefix(names: set[str]) -> int:
-    """The length of the names' common prefix, cut back to its last separator (``l1`` / ``l2`` stay whole)."""
+    """The length of the names' common prefix, cut back to its last separator (``l1`` / ``l2`` stay whole),
+    or to the start of a ``[settings]`` suffix (``curves.experiment_names``), which stays whole."""
     import os
 
     prefix = os.path.commonprefix(sorted(names))
+    if "[" in prefix:
+        return prefix.index("[")
     return max((prefix.rfind(sep) + 1 for sep in "-_=/.,"), default=0)
 
 

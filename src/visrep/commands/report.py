@@ -95,22 +95,19 @@ def main(args: argparse.Namespace) -> int:
         table += "\n" + vizdoom_table.markdown(rows)
     if args.trajectory:  # analysis/trajectory.py
         from visrep.analysis import trajectory
-        from visrep.analysis.curves import experiment_name
 
-        png, summary = trajectory.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
+        png, summary = trajectory.report(runs, _names(runs), args.out, args.title)
         print(f"wrote {png} and {summary}")
     if args.oscillation:  # analysis/oscillation_report.py
         from visrep.analysis import oscillation_report
-        from visrep.analysis.curves import experiment_name
 
-        png, _, osc_table = oscillation_report.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
+        png, _, osc_table = oscillation_report.report(runs, _names(runs), args.out, args.title)
         table += "\n" + osc_table
         print(f"wrote {png}" if png else osc_table.strip())
     if args.divergence:  # analysis/divergence_report.py
         from visrep.analysis import divergence_report
-        from visrep.analysis.curves import experiment_name
 
-        png, div_table = divergence_report.report(runs, [experiment_name(r) for r in runs], args.out, args.title)
+        png, div_table = divergence_report.report(runs, _names(runs), args.out, args.title)
         table += "\n" + div_table
         print(f"wrote {png}")
     if args.stats or args.html:  # analysis/stats.py, analysis/html.py
@@ -133,3 +130,11 @@ def _ssl_figures(paths: list[Path], out: Path) -> list[Path]:
         return []
     out.mkdir(parents=True, exist_ok=True)
     return list(ssl_loss_figures(dirs, out))
+
+
+def _names(runs: list[Path]) -> list[str]:
+    """Each run's experiment, in the order of ``runs`` (settings that tell same-named runs apart shown)."""
+    from visrep.analysis.curves import experiment_names
+
+    names = experiment_names(runs)
+    return [names[run] for run in runs]
