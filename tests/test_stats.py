@@ -207,7 +207,7 @@ def test_method_names_say_augment_objective_encoder_and_a_frozen_encoder():
 def test_same_named_runs_with_other_settings_are_other_experiments(tmp_path):
     """Two sweeps of one preset, one with ``agent.reward_scale=0.01``: same run_name and method, so before
     the fix their seeds pooled in the curves and the statistics. Settings that only say how a run was
-    carried out (threads, checkpoints) do not split an experiment."""
+    carried out (threads, checkpoints) or where a seed's inputs lie (paths) do not split an experiment."""
     import yaml
 
     from visrep.analysis.curves import experiment_names, group_runs
@@ -218,6 +218,7 @@ def test_same_named_runs_with_other_settings_are_other_experiments(tmp_path):
         run = fake_run(tmp_path / root, "sac", seed, [0.0, cartpole(value)])
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         cfg["agent"]["reward_scale"], cfg["torch_threads"] = scale, threads
+        cfg["init_from"] = f"/runs/stand/seed{seed}"  # a per-seed input path: one experiment still
         (run / "config.yaml").write_text(yaml.safe_dump(cfg))
         runs.append(run)
     names = experiment_names(runs)

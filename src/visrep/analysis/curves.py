@@ -53,12 +53,14 @@ def _flat(data: dict, prefix: str = "") -> dict[str, str]:
 
 
 def _settings(run_dir: Path) -> dict[str, str]:
-    """The run's config.yaml flattened (``agent.reward_scale`` -> its value), plumbing keys left out."""
+    """The run's config.yaml flattened (``agent.reward_scale`` -> its value), plumbing keys and paths left
+    out: a path (``init_from``, ``imitate.dataset``, ``encoder.checkpoint``) names where a seed's inputs lie,
+    which differs from seed to seed of one experiment (``init_from=.../seed{seed}``)."""
     import yaml
 
     path = Path(run_dir) / "config.yaml"
     data = (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
-    return {k: v for k, v in _flat(data).items() if k.split(".")[0] not in PLUMBING}
+    return {k: v for k, v in _flat(data).items() if k.split(".")[0] not in PLUMBING and "/" not in v}
 
 
 def experiment_names(runs: list[Path]) -> dict[Path, str]:
