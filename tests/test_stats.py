@@ -219,6 +219,8 @@ def test_same_named_runs_with_other_settings_are_other_experiments(tmp_path):
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         cfg["agent"]["reward_scale"], cfg["torch_threads"] = scale, threads
         cfg["init_from"] = f"/runs/stand/seed{seed}"  # a per-seed input path: one experiment still
+        if seed == 2:
+            cfg["agent"]["mlp_precision"] = "fp32"  # a key older code did not write: not a setting apart
         (run / "config.yaml").write_text(yaml.safe_dump(cfg))
         runs.append(run)
     names = experiment_names(runs)

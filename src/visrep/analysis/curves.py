@@ -73,13 +73,14 @@ def experiment_names(runs: list[Path]) -> dict[Path, str]:
     names: dict[Path, str] = {}
     for name, members in by_name.items():
         settings = {run: _settings(run) for run in members}
-        keys = sorted({k for s in settings.values() for k in s})
-        varying = [k for k in keys if len({s.get(k) for s in settings.values()}) > 1]
+        # keys every run has: a key only newer runs carry is a newer code's default, not another setting
+        keys = sorted(set.intersection(*(set(s) for s in settings.values())))
+        varying = [k for k in keys if len({s[k] for s in settings.values()}) > 1]
         for run in members:
             if not varying:
                 names[run] = name
                 continue
-            shown = [f"{k}={settings[run].get(k, '-')}".replace("'", "") for k in varying[:3]]
+            shown = [f"{k}={settings[run][k]}".replace("'", "") for k in varying[:3]]
             names[run] = f"{name} [{', '.join(shown)}{', ...' if len(varying) > 3 else ''}]"
     return names
 
