@@ -24,15 +24,18 @@ def find_runs(paths: list[Path]) -> list[Path]:
     return sorted(found)
 
 
-def experiment_name(run_dir: Path) -> str:
+def run_config(run_dir: Path) -> dict:
+    """A run dir's config.yaml (``{}`` where it has none)."""
     import yaml
 
-    cfg_path = run_dir / "config.yaml"
-    if cfg_path.is_file():
-        data = yaml.safe_load(cfg_path.read_text()) or {}
-        if data.get("run_name"):
-            return str(data["run_name"])
-    return run_dir.parent.parent.name
+    path = Path(run_dir) / "config.yaml"
+    return (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
+
+
+def experiment_name(run_dir: Path, cfg: dict | None = None) -> str:
+    """The run's ``run_name``, else its folder two levels up (``cfg``: its config, when already read)."""
+    name = (run_config(run_dir) if cfg is None else cfg).get("run_name")
+    return str(name) if name else Path(run_dir).parent.parent.name
 
 
 # config keys that say how a run was carried out, not what it learns: runs that differ only in these (and
@@ -52,27 +55,24 @@ def _flat(data: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
-def _settings(run_dir: Path) -> dict[str, str]:
-    """The run's config.yaml flattened (``agent.reward_scale`` -> its value), plumbing keys and paths left
-    out: a path (``init_from``, ``imitate.dataset``, ``encoder.checkpoint``) names where a seed's inputs lie,
-    which differs from seed to seed of one experiment (``init_from=.../seed{seed}``)."""
-    import yaml
-
-    path = Path(run_dir) / "config.yaml"
-    data = (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
-    return {k: v for k, v in _flat(data).items() if k.split(".")[0] not in PLUMBING and "/" not in v}
+def _settings(cfg: dict) -> dict[str, str]:
+    """A run's config flattened (``agent.reward_scale`` -> its value), plumbing keys and paths left out: a
+    path (``init_from``, ``imitate.dataset``, ``encoder.checkpoint``) names where a seed's inputs lie, which
+    differs from seed to seed of one experiment (``init_from=.../seed{seed}``)."""
+    return {k: v for k, v in _flat(cfg).items() if k.split(".")[0] not in PLUMBING and "/" not in v}
 
 
 def experiment_names(runs: list[Path]) -> dict[Path, str]:
     """Each run's experiment: its ``experiment_name``; where runs of one name were trained with different
     settings (two sweeps of one preset, one with ``agent.reward_scale=0.01``), the name gains the settings
     that tell them apart, ``name [agent.reward_scale=0.01]``, so curves and statistics never pool them."""
+    configs = {run: run_config(run) for run in runs}  # each config.yaml read once
     by_name: dict[str, list[Path]] = defaultdict(list)
     for run in runs:
-        by_name[experiment_name(run)].append(run)
+        by_name[experiment_name(run, configs[run])].append(run)
     names: dict[Path, str] = {}
     for name, members in by_name.items():
-        settings = {run: _settings(run) for run in members}
+        settings = {run: _settings(configs[run]) for run in members}
         # keys every run has: a key only newer runs carry is a newer code's default, not another setting
         keys = sorted(set.intersection(*(set(s) for s in settings.values())))
         varying = [k for k in keys if len({s[k] for s in settings.values()}) > 1]

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from visrep.analysis.curves import run_config
 from visrep.errors import ConfigError
 from visrep.log import read_csv
 
@@ -44,22 +45,15 @@ def read_series(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
                       "agent.oscillation_window=100 (or another T > 0) to record the oscillation indicator")
 
 
-def _config(run_dir: Path) -> dict:
-    import yaml
-
-    path = Path(run_dir) / "config.yaml"
-    return (yaml.safe_load(path.read_text()) if path.is_file() else None) or {}
-
-
 def window_of(run_dir: Path) -> int:
     """The run's T (agent.oscillation_window in config.yaml; 0 when unknown)."""
-    return int((_config(run_dir).get("agent") or {}).get("oscillation_window", 0) or 0)
+    return int((run_config(run_dir).get("agent") or {}).get("oscillation_window", 0) or 0)
 
 
 def encoder_frozen(run_dir: Path) -> bool:
     """Whether the run trained on a frozen encoder (``encoder.freeze`` in config.yaml): it has no encoder
     gradient, so no indicator to read."""
-    return bool((_config(run_dir).get("encoder") or {}).get("freeze", False))
+    return bool((run_config(run_dir).get("encoder") or {}).get("freeze", False))
 
 
 def summarize(frames: np.ndarray, values: np.ndarray) -> dict[str, float]:

@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from visrep.analysis.curves import aggregate, find_runs, group_runs, markdown_table, plot
+    from visrep.analysis.curves import aggregate, experiment_names, find_runs, markdown_table, plot
 
     runs = find_runs(args.runs)
     ssl = _ssl_figures(args.runs, args.out)  # pretrain runs (no eval.csv): the SSL study's Figs. 7-8
@@ -57,7 +57,12 @@ def main(args: argparse.Namespace) -> int:
             return 0
         print("visrep report: no run dirs with an eval.csv (or pretraining runs with SSL losses) found")
         return 1
-    groups = {name: aggregate(members, args.metric) for name, members in group_runs(runs).items()}
+    names = experiment_names(runs)  # read once: every table and figure below groups runs by it
+    members: dict[str, list[Path]] = {}
+    for run, name in names.items():
+        members.setdefault(name, []).append(run)
+    ordered = [names[run] for run in runs]
+    groups = {name: aggregate(runs_of, args.metric) for name, runs_of in members.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     if args.external:  # analysis/results.py: a user's rows beside visrep's runs
         from visrep.analysis.results import curves, read_external
@@ -68,7 +73,6 @@ def main(args: argparse.Namespace) -> int:
     if args.grid:
         from visrep.analysis.curves import plot_grid, run_task
 
-        members = group_runs(runs)
         tasks = {name: run_task(members[name][0]) if name in members else name for name in groups}
         plot_grid(groups, tasks, args.out / "grid.png", args.title)
     table = markdown_table(groups)
@@ -96,18 +100,18 @@ def main(args: argparse.Namespace) -> int:
     if args.trajectory:  # analysis/trajectory.py
         from visrep.analysis import trajectory
 
-        png, summary = trajectory.report(runs, _names(runs), args.out, args.title)
+        png, summary = trajectory.report(runs, ordered, args.out, args.title)
         print(f"wrote {png} and {summary}")
     if args.oscillation:  # analysis/oscillation_report.py
         from visrep.analysis import oscillation_report
 
-        png, _, osc_table = oscillation_report.report(runs, _names(runs), args.out, args.title)
+        png, _, osc_table = oscillation_report.report(runs, ordered, args.out, args.title)
         table += "\n" + osc_table
         print(f"wrote {png}" if png else osc_table.strip())
     if args.divergence:  # analysis/divergence_report.py
         from visrep.analysis import divergence_report
 
-        png, div_table = divergence_report.report(runs, _names(runs), args.out, args.title)
+        png, div_table = divergence_report.report(runs, ordered, args.out, args.title)
         table += "\n" + div_table
         print(f"wrote {png}")
     if args.stats or args.html:  # analysis/stats.py, analysis/html.py
@@ -130,11 +134,3 @@ def _ssl_figures(paths: list[Path], out: Path) -> list[Path]:
         return []
     out.mkdir(parents=True, exist_ok=True)
     return list(ssl_loss_figures(dirs, out))
-
-
-def _names(runs: list[Path]) -> list[str]:
-    """Each run's experiment, in the order of ``runs`` (settings that tell same-named runs apart shown)."""
-    from visrep.analysis.curves import experiment_names
-
-    names = experiment_names(runs)
-    return [names[run] for run in runs]
