@@ -232,3 +232,29 @@ def test_same_named_runs_with_other_settings_are_other_experiments(tmp_path):
     assert sorted(scores) == ["sac-shift/conv · [agent.reward_scale=0.01]", "sac-shift/conv · [agent.reward_scale=1.0]"]
     np.testing.assert_allclose(sorted(scores["sac-shift/conv · [agent.reward_scale=1.0]"].ravel()), [0.2, 0.4])
     assert experiment_names(runs[:2]) == {runs[0]: base, runs[1]: base}  # threads alone: one experiment
+
+
+def test_a_path_setting_splits_experiments_by_what_it_names_not_by_seed(tmp_path):
+    """``encoder.checkpoint`` of two pretrained encoders, one file per seed (``.../byol/seed3``): two
+    experiments of three seeds each. A dataset every seed shares, though its path names seed 1, and
+    inputs named per seed in a form the seed rule does not know (``demos-a.npz``) split nothing."""
+    import yaml
+
+    from visrep.analysis.curves import experiment_names
+
+    runs = []
+    for encoder in ("byol", "simclr"):
+        for seed, tag in ((1, "a"), (2, "b"), (3, "c")):
+            run = fake_run(tmp_path / encoder, "sac", seed, [0.0, cartpole(0.1 * seed)])
+            cfg = yaml.safe_load((run / "config.yaml").read_text())
+            cfg["encoder"]["checkpoint"] = f"/runs/pretrain-{encoder}/seed{seed}"
+            cfg["imitate"] = {"dataset": "/runs/expert/seed1/demos.npz", "extra": f"/runs/demos-{tag}.npz"}
+            (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+            runs.append(run)
+    names = experiment_names(runs)
+    base = "sac-shift-cartpole_swingup"
+    assert [names[r] for r in runs] == [f"{base} [encoder.checkpoint=pretrain-byol/seed{{seed}}]"] * 3 + \
+        [f"{base} [encoder.checkpoint=pretrain-simclr/seed{{seed}}]"] * 3
+    assert set(experiment_names(runs[:3]).values()) == {base}  # one encoder's seeds: one experiment
+    # one seed of each encoder: still two experiments (the path does not follow the seed)
+    assert len(set(experiment_names([runs[0], runs[3]]).values())) == 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -55,11 +56,47 @@ def _flat(data: dict, prefix: str = "") -> dict[str, str]:
     return out
 
 
+def _seedless(value: str, seed) -> str:
+    """A path value with the run's own seed written ``{seed}`` where a path names it (``.../seed3``,
+    ``seed_3``, ``seed=3``, ``-s3.npz``): what is left is the same for every seed of one experiment."""
+    if seed is None:
+        return value
+    return re.sub(rf"(?<![A-Za-z0-9])(seed[_=-]?|s){int(seed)}(?![0-9])", r"\g<1>{seed}", value)
+
+
 def _settings(cfg: dict) -> dict[str, str]:
-    """A run's config flattened (``agent.reward_scale`` -> its value), plumbing keys and paths left out: a
-    path (``init_from``, ``imitate.dataset``, ``encoder.checkpoint``) names where a seed's inputs lie, which
-    differs from seed to seed of one experiment (``init_from=.../seed{seed}``)."""
-    return {k: v for k, v in _flat(cfg).items() if k.split(".")[0] not in PLUMBING and "/" not in v}
+    """A run's config flattened (``agent.reward_scale`` -> its value), plumbing keys left out."""
+    return {k: v for k, v in _flat(cfg).items() if k.split(".")[0] not in PLUMBING}
+
+
+def _shown(key: str, value: str) -> str:
+    """``key=value`` for a name; a path shortened to its last two parts (``.../pretrain-byol/seed{seed}``)."""
+    value = value.strip("'")
+    if "/" in value:
+        parts = [p for p in value.split("/") if p]
+        value = "/".join(parts[-2:]) if len(parts) > 2 else value
+    return f"{key}={value}"
+
+
+def _path_setting(key: str, members: list[Path], settings: dict, configs: dict) -> None:
+    """Rewrite one path setting (``init_from``, ``imitate.dataset``, ``encoder.checkpoint``) of an experiment's
+    runs, in place, to the form that tells experiments apart and not seeds. A path names where a seed's inputs
+    lie: one file for every seed (a dataset recorded by seed 1), or one per seed (``init_from=.../seed3``),
+    or one per encoder being compared. Of the raw paths and the paths with each run's seed written
+    ``{seed}`` (``_seedless``), the form with fewer distinct values is kept: a shared file stays one value,
+    per-seed files collapse to one, two encoders stay two. A path that is still one value per seed names
+    each seed's input in a form the seed rule does not know (``demos-a.npz``): not a setting apart."""
+    raw = {run: settings[run][key] for run in members}
+    seedless = {run: _seedless(raw[run], configs[run].get("seed")) for run in members}
+    chosen = min((raw, seedless), key=lambda form: len(set(form.values())))
+    seeds_of: dict[str, set] = defaultdict(set)
+    for run in members:
+        seeds_of[chosen[run]].add(configs[run].get("seed"))
+    seeds = set.union(*seeds_of.values())
+    if len(seeds_of) > 1 and len(seeds_of) == len(seeds) and all(len(s) == 1 for s in seeds_of.values()):
+        chosen = dict.fromkeys(members, "(per seed)")  # the value follows the seed: each seed's own input
+    for run in members:
+        settings[run][key] = chosen[run]
 
 
 def experiment_names(runs: list[Path]) -> dict[Path, str]:
@@ -75,12 +112,15 @@ def experiment_names(runs: list[Path]) -> dict[Path, str]:
         settings = {run: _settings(configs[run]) for run in members}
         # keys every run has: a key only newer runs carry is a newer code's default, not another setting
         keys = sorted(set.intersection(*(set(s) for s in settings.values())))
+        for key in keys:
+            if any("/" in s[key] for s in settings.values()):
+                _path_setting(key, members, settings, configs)
         varying = [k for k in keys if len({s[k] for s in settings.values()}) > 1]
         for run in members:
             if not varying:
                 names[run] = name
                 continue
-            shown = [f"{k}={settings[run][k]}".replace("'", "") for k in varying[:3]]
+            shown = [_shown(k, settings[run][k]) for k in varying[:3]]
             names[run] = f"{name} [{', '.join(shown)}{', ...' if len(varying) > 3 else ''}]"
     return names
 
