@@ -258,3 +258,17 @@ def test_a_path_setting_splits_experiments_by_what_it_names_not_by_seed(tmp_path
     assert set(experiment_names(runs[:3]).values()) == {base}  # one encoder's seeds: one experiment
     # one seed of each encoder: still two experiments (the path does not follow the seed)
     assert len(set(experiment_names([runs[0], runs[3]]).values())) == 2
+
+
+def test_the_stats_table_says_when_methods_stand_at_unequal_budgets(tmp_path):
+    """Arm A extended to 60k frames beside arms recorded at 30k: the table must say the budgets differ;
+    finals a few frames apart (episodes ending off the eval grid) are one budget and say nothing."""
+    rows = [{"method": m, "task": "cartpole_swingup", "seed": s, "frame": f, "return": r}
+            for m, f in (("long", 60000), ("short", 30000)) for s, r in ((1, 100.0), (2, 200.0), (3, 150.0))]
+    rows += [{"method": "long", "task": "cartpole_swingup", "seed": 1, "frame": 30000, "return": 50.0}]
+    assert stats.final_frames(rows, ["cartpole_swingup"]) == {"long": [60000], "short": [30000]}
+    text = stats.markdown(stats.compute(rows, reps=50))
+    assert "**Unequal budgets** (final frames): long at 60,000; short at 30,000." in text
+    near = [dict(r, frame=r["frame"] + 170 * r["seed"]) for r in rows if r["method"] == "short"]
+    near += [dict(r, method="other", frame=30000) for r in rows if r["method"] == "short"]
+    assert "Unequal budgets" not in stats.markdown(stats.compute(near, reps=50))

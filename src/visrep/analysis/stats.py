@@ -62,6 +62,19 @@ def score_table(rows: list[dict[str, Any]], scales: dict, frame: int | None = No
     return {m: {t: {s: v for s, (_, v) in seeds.items()} for t, seeds in tasks.items()} for m, tasks in table.items()}
 
 
+def final_frames(rows: list[dict[str, Any]], tasks: list[str]) -> dict[str, list[int]]:
+    """method -> the frames its runs' last evaluations on ``tasks`` stand at (sorted, distinct)."""
+    last: dict[tuple, int] = {}
+    for row in rows:
+        if row["task"] in tasks:
+            key = (row["method"], row["task"], row["seed"])
+            last[key] = max(last.get(key, row["frame"]), row["frame"])
+    frames: dict[str, set] = defaultdict(set)
+    for (method, _, _), frame in last.items():
+        frames[method].add(int(frame))
+    return {m: sorted(f) for m, f in frames.items()}
+
+
 def score_matrices(rows: list[dict[str, Any]], scales: dict) -> tuple[dict[str, np.ndarray], list[str]]:
     """method -> (runs, tasks) final scores over the tasks every method has; runs = the fewest seeds any
     of those tasks has for that method (rliable needs a rectangle)."""
@@ -146,6 +159,7 @@ def compute(rows: list[dict[str, Any]], scales: dict | None = None, reps: int = 
     scores, tasks = score_matrices(rows, scales)
     by_expert = {row["task"] for row in rows if row.get("expert_return") is not None}
     return {"tasks": tasks, "normalised": [t for t in tasks if t in scales or t in by_expert], "scores": scores,
+            "final_frames": final_frames(rows, tasks),
             "aggregates": aggregates(scores, reps, seed),
             "efficiency": efficiency_curves(rows, scales, reps // 4, seed),
             "profiles": performance_profiles(scores, reps=reps // 4, seed=seed),
@@ -162,6 +176,17 @@ def markdown(stats: dict) -> str:
         if len(stats["normalised"]) < len(stats["tasks"]):  # a gap below 1 is meaningless on raw returns
             cells[-1] = "n/a (raw returns)"
         lines.append(f"| {method} | {stats['scores'][method].shape[0]} | " + " | ".join(cells) + " |")
+    budgets = {m: f for m, f in stats.get("final_frames", {}).items() if m in stats["scores"] and f}
+    every = [f for frames in budgets.values() for f in frames]
+    # a longer run set beside a shorter one: say so (episodes ending off the grid, 40,080 / 40,250, are one budget)
+    if every and max(every) > 1.1 * max(min(every), 1):
+        by_budget: dict[str, list[str]] = defaultdict(list)
+        for method, frames in budgets.items():
+            low, high = frames[0], frames[-1]
+            by_budget[f"{low:,}" if high <= 1.1 * max(low, 1) else f"{low:,}–{high:,}"].append(method)
+        said = "; ".join(f"{', '.join(ms)} at {frames}" for frames, ms in by_budget.items())
+        lines += ["", f"**Unequal budgets** (final frames): {said}. A score or P(X > Y) across budgets sets "
+                      "a longer run beside a shorter one."]
     if stats["improvement"]:
         lines += ["", "| X | Y | P(X > Y) [95% CI] |", "|---|---|---|"]
         lines += [f"| {x} | {y} | {p:.2f} [{lo:.2f}, {hi:.2f}] |" for x, y, p, lo, hi in stats["improvement"]]
