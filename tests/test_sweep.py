@@ -52,6 +52,13 @@ def test_rerun_keeps_trial_state_and_refuses_another_config_in_the_same_dir():
     assert [t["status"] for t in merged["trials"]] == ["finished", "pending", "pending"]
     with pytest.raises(ConfigError, match="new --out"):
         sweep.merge_manifest(old, sweep.expand_grid(["debug"], [1], ["frames=10"]), [])
+    # how a trial runs may change on a re-run (two threads once it has the cores to itself): state kept
+    threaded = sweep.merge_manifest(old, sweep.expand_grid(["debug"], [1, 2], ["torch_threads=2"]), [])
+    assert [(t["status"], t["overrides"]) for t in threaded["trials"]] == \
+        [("finished", ["torch_threads=2", "seed=1"]), ("pending", ["torch_threads=2", "seed=2"])]
+    assert sweep.trial_threads(threaded["trials"][0], share=1, preset_threads=1) == 2
+    with pytest.raises(ConfigError, match="new --out"):  # a learning setting beside it still refuses
+        sweep.merge_manifest(old, sweep.expand_grid(["debug"], [1], ["torch_threads=2", "frames=10"]), [])
 
 
 def _trials(tmp_path, statuses, checkpointed=()):

@@ -126,11 +126,21 @@ def write_manifest(sweep_dir: Path, manifest: dict[str, Any]) -> None:
     write_json(Path(sweep_dir) / MANIFEST, manifest)
 
 
+# overrides that say how a trial runs, not what it learns: a re-run may change them (a resumed trial is
+# given its threads again; its config.yaml keeps the rest)
+RUNTIME = ("torch_threads", "progress")
+
+
+def _learning(overrides: list[str]) -> list[str]:
+    return [item for item in overrides if item.partition("=")[0] not in RUNTIME]
+
+
 def merge_manifest(old: dict[str, Any] | None, trials: list[dict[str, Any]], command: list[str]) -> dict[str, Any]:
     """The sweep's manifest after re-running it: known trials keep their state, new trials are added.
 
     A known trial id with other overrides (same dir, other config) is refused: its run dir would mix two
-    experiments.
+    experiments. Overrides that only say how a trial runs (``RUNTIME``: ``torch_threads=2`` for a trial
+    that now has the cores to itself) may change: the trial keeps its state and takes the new ones.
     """
     known = {t["id"]: t for t in (old or {}).get("trials", [])}
     merged = []
@@ -139,6 +149,8 @@ def merge_manifest(old: dict[str, Any] | None, trials: list[dict[str, Any]], com
         if previous is None:
             merged.append(trial)
             continue
+        if _learning(previous["overrides"]) == _learning(trial["overrides"]) and previous["preset"] == trial["preset"]:
+            previous["overrides"] = trial["overrides"]
         if previous["overrides"] != trial["overrides"] or previous["preset"] != trial["preset"]:
             raise ConfigError(f"trial {trial['id']} already ran with {previous['overrides']}, now asked with "
                               f"{trial['overrides']}; use a new --out dir for another config")
