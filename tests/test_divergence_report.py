@@ -85,3 +85,19 @@ def test_refuses_a_run_without_critic_losses(tmp_path):
     (run / "eval.csv").write_text("frame,step,return_mean\n0,0,1.0\n")
     with pytest.raises(ConfigError, match="no critic/loss values"):
         div.read_run(run)
+
+
+def test_sweep_run_dirs_keep_their_seeds_apart(tmp_path):
+    """A sweep's run dir is ``<trial>/seedN`` itself (no time folder): the table named both seeds of the
+    walker sweeps after their trial folder, and one of them was dropped."""
+    from visrep.analysis import divergence_report
+
+    runs = []
+    for seed in (1, 2):
+        run = write_run(tmp_path, "drq", seed, [0.1, 0.2], [10.0, 20.0])
+        moved = tmp_path / f"sweep{seed}" / "dmc-walker_walk-drq" / f"seed{seed}"
+        moved.parent.mkdir(parents=True)
+        run.rename(moved)
+        runs.append(moved)
+    _, table = divergence_report.report(runs, ["walker-drq-100k"] * 2, tmp_path / "out")
+    assert "| walker-drq-100k/seed1 |" in table and "| walker-drq-100k/seed2 |" in table

@@ -39,6 +39,15 @@ def experiment_name(run_dir: Path, cfg: dict | None = None) -> str:
     return str(name) if name else Path(run_dir).parent.parent.name
 
 
+def seed_label(run_dir: Path, name: str | None = None) -> str:
+    """``name/seedN`` for one run among others (``name``: its experiment, default ``experiment_name``): the
+    seed from its config, since a ``visrep train`` run dir sits in ``seedN/<time>`` and a sweep's is ``seedN``."""
+    cfg = run_config(run_dir)
+    seed = cfg.get("seed")
+    return f"{experiment_name(run_dir, cfg) if name is None else name}/" + \
+        (f"seed{seed}" if seed is not None else Path(run_dir).parent.name)
+
+
 # config keys that say how a run was carried out, not what it learns: runs that differ only in these (and
 # their seed) are seeds of one experiment
 PLUMBING = frozenset({"seed", "run_name", "runs_dir", "device", "progress", "tensorboard", "torch_threads",

@@ -154,8 +154,15 @@ def plot(runs: dict[str, dict[str, np.ndarray]], out: Path, title: str = "") -> 
 
 def report(runs: list[Path], names: list[str], out: Path, title: str = "") -> tuple[Path, str]:
     """Write divergence.png / .json / .md into ``out``; returns the png and the table. A run is named
-    ``experiment/seedN`` (its seed folder), so seeds of one experiment stay apart."""
-    data = {f"{name}/{Path(run).parent.name}": read_run(run) for run, name in zip(runs, names)}
+    ``experiment/seedN`` (its config's seed: a ``visrep train`` run dir sits in ``seedN/<time>``, a sweep's
+    is ``seedN`` itself), so seeds of one experiment stay apart; a name taken twice gains ``(2)``."""
+    from visrep.analysis.curves import seed_label
+
+    data: dict[str, dict[str, np.ndarray]] = {}
+    for run, name in zip(runs, names):
+        label = seed_label(run, name)
+        taken = sum(1 for key in data if key == label or key.startswith(f"{label} ("))
+        data[label if not taken else f"{label} ({taken + 1})"] = read_run(run)
     summaries = {name: summarize(series) for name, series in data.items()}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -16,6 +16,7 @@ CONTRASTIVE = ("byol/loss", "simclr/loss")
 
 def _curves(run_dirs: Sequence[Path], column: str) -> list[tuple[str, list[float], list[float]]]:
     """(label, steps, values) of every run whose train.csv has ``column``."""
+    from visrep.analysis.curves import seed_label
     from visrep.log import read_csv
 
     out = []
@@ -23,7 +24,7 @@ def _curves(run_dirs: Sequence[Path], column: str) -> list[tuple[str, list[float
         rows = read_csv(run_dir / "train.csv") if (run_dir / "train.csv").is_file() else []
         rows = [r for r in rows if r.get(column)]
         if rows:
-            label = f"{run_dir.parent.parent.name}/{run_dir.parent.name}"
+            label = seed_label(run_dir)
             out.append((label, [float(r["frame"]) for r in rows], [float(r[column]) for r in rows]))
     return out
 
