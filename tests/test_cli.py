@@ -144,6 +144,14 @@ def test_list_and_help(capsys):
     out = capsys.readouterr().out
     assert "debug" in out and "sac" in out and "dmc" in out
     assert main([]) == 0
+    top = capsys.readouterr().out  # a sentence for a newcomer, not a module docstring cut mid-line
+    assert "``" not in top and "visrep list" in top and "exposing" not in top
+    with pytest.raises(SystemExit):
+        main(["bench", "-h"])
+    from visrep.commands.bench import BENCHES
+
+    shown = capsys.readouterr().out
+    assert all(name in shown for name in BENCHES)  # `bench -h` names every bench
 
 
 def test_nan_loss_stops_with_one_line_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):

@@ -9,6 +9,9 @@ import sys
 
 from visrep import registry
 
+DESCRIPTION = ("visrep: state representation learning for visual RL and imitation. "
+               "`visrep COMMAND -h` for a command's options; `visrep list` for presets.")
+
 # subcommand -> (module, one-line help). Modules are imported only when their command runs,
 # except for building --help, which imports none of them.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -17,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "list": ("visrep.commands.listing", "list presets, envs, agents, encoders, objectives"),
     "doctor": ("visrep.commands.doctor", "check rendering backends, torch threads and bf16 support"),
     "report": ("visrep.commands.report", "learning curves (mean ± std over seeds) and a table of final returns"),
-    "bench": ("visrep.commands.bench", "benchmarks printing JSON: visrep bench throughput|ppo --json"),
+    "bench": ("visrep.commands.bench", "benchmarks measured side by side: visrep bench NAME [--json] (`-h` lists them)"),
     "collect": ("visrep.commands.collect", "collect a frame dataset from a policy or a training run"),
     "pretrain": ("visrep.commands.pretrain", "pretrain an encoder with an objective on a frame dataset"),
     "snapshots": ("visrep.commands.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
@@ -31,7 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    parser = argparse.ArgumentParser(prog="visrep", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="visrep", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)

@@ -1,4 +1,4 @@
-"""``visrep bench throughput|ppo [--json]``: benchmarks measured side by side in one run."""
+"""``visrep bench NAME [--json]`` (NAME: one of ``BENCHES``): benchmarks measured side by side in one run."""
 
 from __future__ import annotations
 
