@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "list": ("visrep.commands.listing", "list presets, envs, agents, encoders, objectives"),
     "doctor": ("visrep.commands.doctor", "check rendering backends, torch threads and bf16 support"),
     "report": ("visrep.commands.report", "learning curves (mean ± std over seeds) and a table of final returns"),
-    "bench": ("visrep.commands.bench", "benchmarks measured side by side: visrep bench NAME [--json] (`-h` lists them)"),
+    "bench": ("visrep.commands.bench", "benchmarks side by side: visrep bench NAME [--json] (`-h` lists them)"),
     "collect": ("visrep.commands.collect", "collect a frame dataset from a policy or a training run"),
     "pretrain": ("visrep.commands.pretrain", "pretrain an encoder with an objective on a frame dataset"),
     "snapshots": ("visrep.commands.snapshots", "episode snapshot strip tinted by reward, as a PNG"),
