@@ -256,8 +256,14 @@ def test_a_path_setting_splits_experiments_by_what_it_names_not_by_seed(tmp_path
     assert [names[r] for r in runs] == [f"{base} [encoder.checkpoint=pretrain-byol/seed{{seed}}]"] * 3 + \
         [f"{base} [encoder.checkpoint=pretrain-simclr/seed{{seed}}]"] * 3
     assert set(experiment_names(runs[:3]).values()) == {base}  # one encoder's seeds: one experiment
-    # one seed of each encoder: still two experiments (the path does not follow the seed)
+    # one seed of each encoder: still two experiments (the path does not follow the seed), also when the
+    # two seeds' numbers differ (each path then names one seed, but by a word, not a tag)
     assert len(set(experiment_names([runs[0], runs[3]]).values())) == 2
+    assert len(set(experiment_names([runs[0], runs[4]]).values())) == 2
+    from visrep.analysis.curves import _tags_only
+
+    assert _tags_only({"/r/stand/seed{seed}/20261220-101010", "/r/stand/seed{seed}/20261221-090909"})
+    assert not _tags_only({"/r/pretrain-byol/m.pt", "/r/pretrain-simclr/m.pt"}) and not _tags_only({"/a/b", "/a/b/c"})
 
 
 def test_the_stats_table_says_when_methods_stand_at_unequal_budgets(tmp_path):

@@ -87,6 +87,19 @@ def _shown(key: str, value: str) -> str:
     return f"{key}={value}"
 
 
+def _tags_only(values: set[str]) -> bool:
+    """Whether paths differ only in numbers or one-letter tags (``demos-a.npz`` / ``demos-b.npz``,
+    ``.../seed1/20261220-1010`` / ``.../seed2/20261221-0909``): names that can follow a seed. Paths that differ
+    in a word (``pretrain-byol`` / ``pretrain-simclr``) name different inputs."""
+    split = [re.split(r"[/_.=\-]+", v.strip("'")) for v in values]
+    if len({len(parts) for parts in split}) > 1:
+        return False
+    for tokens in zip(*split):
+        if len(set(tokens)) > 1 and not all(t.isdigit() or len(t) <= 1 for t in tokens):
+            return False
+    return True
+
+
 def _path_setting(key: str, members: list[Path], settings: dict, configs: dict) -> None:
     """Rewrite one path setting (``init_from``, ``imitate.dataset``, ``encoder.checkpoint``) of an experiment's
     runs, in place, to the form that tells experiments apart and not seeds. A path names where a seed's inputs
@@ -94,7 +107,9 @@ def _path_setting(key: str, members: list[Path], settings: dict, configs: dict) 
     or one per encoder being compared. Of the raw paths and the paths with each run's seed written
     ``{seed}`` (``_seedless``), the form with fewer distinct values is kept: a shared file stays one value,
     per-seed files collapse to one, two encoders stay two. A path that is still one value per seed names
-    each seed's input in a form the seed rule does not know (``demos-a.npz``): not a setting apart."""
+    each seed's input in a form the seed rule does not know (``demos-a.npz``): not a setting apart, so long
+    as the paths differ only in numbers or one-letter tags (``_tags_only``); one seed each of two encoders
+    (``pretrain-byol/seed1``, ``pretrain-simclr/seed2``) stays two experiments."""
     raw = {run: settings[run][key] for run in members}
     seedless = {run: _seedless(raw[run], configs[run].get("seed")) for run in members}
     chosen = min((raw, seedless), key=lambda form: len(set(form.values())))
@@ -102,7 +117,8 @@ def _path_setting(key: str, members: list[Path], settings: dict, configs: dict) 
     for run in members:
         seeds_of[chosen[run]].add(configs[run].get("seed"))
     seeds = set.union(*seeds_of.values())
-    if len(seeds_of) > 1 and len(seeds_of) == len(seeds) and all(len(s) == 1 for s in seeds_of.values()):
+    if len(seeds_of) > 1 and len(seeds_of) == len(seeds) and all(len(s) == 1 for s in seeds_of.values()) \
+            and _tags_only(set(seeds_of)):
         chosen = dict.fromkeys(members, "(per seed)")  # the value follows the seed: each seed's own input
     for run in members:
         settings[run][key] = chosen[run]
