@@ -19,6 +19,32 @@ def test_throughput_bench_reports_every_key_on_a_tiny_setting():
     assert max(rounds) == result["updates_per_s_fast"]
 
 
+def test_the_update_profile_counts_the_encoders_flops_by_hand_and_splits_the_whole_update():
+    """DrQ's encoder at 9x84x84: 3x3 convs, 32 filters, stride 2 then 1 -> maps 41, 39, 37, 35; each output
+    value costs in_channels x 9 multiply-adds. The profile's parts add up to the profiled update."""
+    hand = [2.0 * 32 * side**2 * cin * 9 for side, cin in ((41, 9), (39, 32), (37, 32), (35, 32))]
+    assert throughput.conv_layers_flops() == hand
+    result = throughput.profile_update("fp32", False, batch_size=4, repeats=1)
+    parts = result["parts"]
+    assert set(parts) == {name for name, _ in throughput.PROFILE_PARTS} | {"other"}
+    assert abs(sum(p["ms_per_update"] for p in parts.values()) - result["profiled_ms_per_update"]) < 1e-6
+    assert abs(sum(p["share"] for p in parts.values()) - 1) < 1e-9
+    assert parts["conv forward"]["ms_per_update"] > 0 and parts["conv backward"]["ms_per_update"] > 0
+    assert result["conv_gflop_per_image_forward"] == sum(hand) / 1e9 and len(result["top_ops"]) == 10
+    if "conv_forward_passes_per_update" in result:  # where the kernels are named per layer call
+        # online s, online s' (the actor's next action) and the target's s': the actor reuses s's features
+        assert result["conv_forward_passes_per_update"] == 3 and result["conv_backward_passes_per_update"] == 1
+
+
+def test_bench_throughput_profile_flag_reaches_the_bench(monkeypatch, capsys):
+    from visrep.commands import bench
+
+    seen = {}
+    monkeypatch.setitem(bench.BENCHES, "throughput", lambda *args, **kw: seen.update(args=args, kw=kw) or {"ok": 1})
+    assert main(["bench", "throughput", "--json", "--profile", "--batch-size", "128", "--no-render"]) == 0
+    assert seen == {"args": (128, 5, False), "kw": {"profile": True}} and json.loads(capsys.readouterr().out)
+
+
 def test_the_benches_batch_is_consecutive_frames_of_the_asked_widths():
     from visrep.bench.common import pixel_batch
 

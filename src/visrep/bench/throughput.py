@@ -85,6 +85,93 @@ def update_flops(batch_size: int) -> float:
     return float(counter.get_total_flops())
 
 
+def conv_layers_flops(obs_shape=(9, 84, 84), depth: int = 4) -> list[float]:
+    """Forward FLOPs (2 x multiply-adds) of each Conv2d of the bench's DrQ encoder for one image, read from
+    the output shapes of one pass (so they hold for any geometry the config gives)."""
+    from torch import nn
+
+    from visrep.encoders.conv import ConvConfig, make_conv
+
+    encoder, layers, hooks = make_conv(ConvConfig(depth=depth), obs_shape), [], []
+
+    def count(module, _inputs, output):
+        per_output = module.in_channels // module.groups * module.kernel_size[0] * module.kernel_size[1]
+        layers.append(2.0 * output[0].numel() * per_output)
+
+    for module in encoder.modules():
+        if isinstance(module, nn.Conv2d):
+            hooks.append(module.register_forward_hook(count))
+    with torch.no_grad():
+        encoder(torch.zeros(1, *obs_shape, dtype=torch.uint8))
+    for hook in hooks:
+        hook.remove()
+    return layers
+
+
+# op-name fragments -> the part of the update they belong to (self time of each profiled op)
+PROFILE_PARTS = (("conv backward", ("convolution_backward", "conv_backward", "convrelubackward")),
+                 ("conv forward", ("convolution", "conv2d", "conv_")),
+                 ("matmul (MLP heads)", ("addmm", "aten::mm", "bmm", "matmul")),
+                 ("optimizer and target EMA", ("adam", "lerp", "optimizer")))
+
+
+def profile_update(precision: str = "bf16", channels_last: bool = True, batch_size: int = 256,
+                   repeats: int = 5) -> dict:
+    """Where one update's time goes: ``torch.profiler`` over ``repeats`` updates (after a warm-up), each op's
+    self time summed into ``PROFILE_PARTS``, in ms per update and as a share of the update, with the
+    convolutions' achieved GFLOP/s (their FLOPs from the encoder's shapes: forward passes x batch x
+    ``conv_layers_flops``; a backward pass is the weight gradients of every layer and the input gradients
+    of all but the first). The ten costliest ops are listed by name, as the profiler names them."""
+    from torch.profiler import ProfilerActivity, profile
+
+    agent, batch = _agent(precision, channels_last, batch_size), _batch(batch_size)
+    for step in range(2):
+        agent.update(batch, step)
+    start = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for step in range(repeats):
+            agent.update(batch, 2 + step)
+    wall_ms = (time.perf_counter() - start) * 1e3 / repeats
+    events = [(e.key, e.self_cpu_time_total / 1e3 / repeats, e.count / repeats) for e in prof.key_averages()]
+    total = sum(ms for _, ms, _ in events) or 1.0
+    parts = {name: 0.0 for name, _ in PROFILE_PARTS} | {"other": 0.0}
+    for key, ms, _ in events:
+        parts[next((n for n, frags in PROFILE_PARTS if any(f in key.lower() for f in frags)), "other")] += ms
+    layers = conv_layers_flops()
+    out = {"batch_size": batch_size, "setting": f"precision={precision} channels_last={str(channels_last).lower()}",
+           "wall_ms_per_update": wall_ms, "profiled_ms_per_update": total,
+           "parts": {name: {"ms_per_update": ms, "share": ms / total} for name, ms in parts.items()},
+           "top_ops": [{"op": k, "ms_per_update": ms, "calls_per_update": c}
+                       for k, ms, c in sorted(events, key=lambda e: -e[1])[:10]],
+           "conv_gflop_per_image_forward": sum(layers) / 1e9}
+    return out | _conv_rates(events, layers, batch_size)
+
+
+def _conv_rates(events, layers: list[float], batch_size: int) -> dict:
+    """Conv GFLOP/s forward and backward, where the profiled conv ops' call counts are whole passes of
+    the encoder (one call per layer per pass); empty where they are not (another kernel's naming)."""
+    def busiest(fragment_test):
+        hits = [(ms, c) for k, ms, c in events if fragment_test(k.lower())]
+        return max(hits, default=(0.0, 0.0))
+
+    back_ms, back_calls = busiest(lambda k: any(f in k for f in PROFILE_PARTS[0][1]))
+    fwd_ms, fwd_calls = busiest(lambda k: not any(f in k for f in PROFILE_PARTS[0][1])
+                                and any(f in k for f in PROFILE_PARTS[1][1]))
+    out: dict = {}
+    n = len(layers)
+    fwd_calls, back_calls = round(fwd_calls), round(back_calls)
+    if fwd_ms > 0 and fwd_calls and fwd_calls % n == 0:
+        passes = fwd_calls // n
+        out["conv_forward_passes_per_update"] = passes
+        out["conv_forward_gflops"] = passes * batch_size * sum(layers) / 1e9 / (fwd_ms / 1e3)
+    if back_ms > 0 and back_calls and back_calls % n == 0:
+        passes = back_calls // n
+        flops = passes * batch_size * (2 * sum(layers) - layers[0])  # weight grads all, input grads but the first
+        out["conv_backward_passes_per_update"] = passes
+        out["conv_backward_gflops"] = flops / 1e9 / (back_ms / 1e3)
+    return out
+
+
 class MatmulPeak:
     """GFLOP/s of an n x n matmul, one timed round (``repeats`` products) per call; ``best`` is the
     peak so far (so the fraction of it an update reaches is not flattered by one slow timing)."""
@@ -131,9 +218,11 @@ def matmul_peak(dtype=torch.bfloat16, n: int = 4096, repeats: int = 5, rounds: i
     return peak.best
 
 
-def run(batch_size: int = 256, repeats: int = 5, render: bool = True, peak_seconds: float = 10.0) -> dict:
+def run(batch_size: int = 256, repeats: int = 5, render: bool = True, peak_seconds: float = 10.0,
+        profile: bool = False) -> dict:
     """The DrQ update's speed (fp32, bf16 + channels_last) and its share of the matmul peak, replay memory
-    and render speed. ``peak_seconds``: the most one matmul-peak round may take (its size shrinks to fit)."""
+    and render speed. ``peak_seconds``: the most one matmul-peak round may take (its size shrinks to fit).
+    ``profile``: also where the fast update's time goes (``profile_update``), under ``"profile"``."""
     result: dict = {"batch_size": batch_size, "encoder": "conv depth 4, 32 ch, 9x84x84 (DrQ)",
                     "torch_threads": torch.get_num_threads()}
     result.update(replay_memory())
@@ -163,4 +252,6 @@ def run(batch_size: int = 256, repeats: int = 5, render: bool = True, peak_secon
     result["matmul_gflops_bf16_rounds"] = peak.rounds
     result["matmul_peak_gflops_fp32"] = matmul_peak(torch.float32, round_seconds=peak_seconds)
     result["fast_fraction_of_bf16_peak"] = result["update_gflops_fast"] / result["matmul_peak_gflops_bf16"]
+    if profile:
+        result["profile"] = profile_update("bf16", True, batch_size, repeats)
     return result

@@ -19,6 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-render", action="store_true", help="throughput: skip the dm_control render timing")
+    parser.add_argument("--profile", action="store_true",
+                        help="throughput: also where the fast update's time goes (torch.profiler, conv GFLOP/s)")
     parser.add_argument("--steps", type=int, default=None,
                         help="ppo / vizdoom: agent steps per measure (512); sac-state: env steps per contender (6000)")
     parser.add_argument("--seed-steps", type=int, default=1000, help="sac-state: random steps before the updates")
@@ -39,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if args.which == "throughput":
-        result = registry.resolve(BENCHES["throughput"])(args.batch_size, args.repeats, not args.no_render)
+        result = registry.resolve(BENCHES["throughput"])(args.batch_size, args.repeats, not args.no_render,
+                                                         profile=args.profile)
     elif args.which == "knn":
         result = registry.resolve(BENCHES["knn"])(args.batch_size, args.repeats)
     elif args.which == "ssl":  # ResNet-18 BYOL steps: --batch-size 32 is minutes on a 2-core CPU
