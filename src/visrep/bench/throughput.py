@@ -115,6 +115,11 @@ PROFILE_PARTS = (("conv backward", ("convolution_backward", "conv_backward", "co
                  ("optimizer and target EMA", ("adam", "lerp", "optimizer")))
 
 
+def _part(op: str) -> str:
+    """The ``PROFILE_PARTS`` name of a profiled op (``"other"`` where no fragment matches)."""
+    return next((name for name, frags in PROFILE_PARTS if any(f in op.lower() for f in frags)), "other")
+
+
 def profile_update(precision: str = "bf16", channels_last: bool = True, batch_size: int = 256,
                    repeats: int = 5) -> dict:
     """Where one update's time goes: ``torch.profiler`` over ``repeats`` updates (after a warm-up), each op's
@@ -136,7 +141,7 @@ def profile_update(precision: str = "bf16", channels_last: bool = True, batch_si
     total = sum(ms for _, ms, _ in events) or 1.0
     parts = {name: 0.0 for name, _ in PROFILE_PARTS} | {"other": 0.0}
     for key, ms, _ in events:
-        parts[next((n for n, frags in PROFILE_PARTS if any(f in key.lower() for f in frags)), "other")] += ms
+        parts[_part(key)] += ms
     layers = conv_layers_flops()
     out = {"batch_size": batch_size, "setting": f"precision={precision} channels_last={str(channels_last).lower()}",
            "wall_ms_per_update": wall_ms, "profiled_ms_per_update": total,
@@ -150,13 +155,11 @@ def profile_update(precision: str = "bf16", channels_last: bool = True, batch_si
 def _conv_rates(events, layers: list[float], batch_size: int) -> dict:
     """Conv GFLOP/s forward and backward, where the profiled conv ops' call counts are whole passes of
     the encoder (one call per layer per pass); empty where they are not (another kernel's naming)."""
-    def busiest(fragment_test):
-        hits = [(ms, c) for k, ms, c in events if fragment_test(k.lower())]
-        return max(hits, default=(0.0, 0.0))
+    def busiest(part: str):
+        return max(((ms, c) for k, ms, c in events if _part(k) == part), default=(0.0, 0.0))
 
-    back_ms, back_calls = busiest(lambda k: any(f in k for f in PROFILE_PARTS[0][1]))
-    fwd_ms, fwd_calls = busiest(lambda k: not any(f in k for f in PROFILE_PARTS[0][1])
-                                and any(f in k for f in PROFILE_PARTS[1][1]))
+    back_ms, back_calls = busiest("conv backward")
+    fwd_ms, fwd_calls = busiest("conv forward")
     out: dict = {}
     n = len(layers)
     fwd_calls, back_calls = round(fwd_calls), round(back_calls)
