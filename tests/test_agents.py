@@ -296,6 +296,30 @@ def test_the_joint_step_with_an_objective_is_the_shared_objective_step(monkeypat
     assert metrics["critic/total_loss"] > metrics["critic/loss"]  # the objective's loss is added to the critic's
 
 
+def test_a_checkpoint_with_an_objective_restores_its_heads_and_optimizer_and_continues_identically():
+    from joint_helpers import OBS_SHAPE, tiny_agent, tiny_batch
+    from visrep.objectives.autoencoder import RAEConfig, make_rae
+
+    def rae(encoder):
+        return make_rae(RAEConfig(), encoder, OBS_SHAPE, (2,))
+
+    agent = tiny_agent(rae)
+    agent.update(tiny_batch(), step=1)
+    state = copy.deepcopy(agent.state_dict())
+    assert state["objective_opt"]["state"], "the objective's optimizer has moments after a step"
+    restored = tiny_agent(rae, seed=1)
+    restored.load_state_dict(state)
+    for a, b in zip(agent.objective.parameters(), restored.objective.parameters()):
+        assert torch.equal(a, b)
+    torch.manual_seed(5)
+    first = agent.update(tiny_batch(seed=2), step=2)
+    torch.manual_seed(5)
+    second = restored.update(tiny_batch(seed=2), step=2)
+    assert first == second
+    for a, b in zip(agent.objective.parameters(), restored.objective.parameters()):
+        assert torch.equal(a, b)
+
+
 def test_drqv2_oscillation_indicator_reads_the_critics_encoder_gradient():
     # agent.oscillation_window=2: after two updates (|g1| + |g2|) / |g1 + g2| of the last conv's critic gradient
     from visrep.oscillation import last_conv_weight

@@ -31,6 +31,7 @@ from visrep.agents.networks import adam, evaluating, mlp
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_sizes
+from visrep.objectives.step import load_objective_state, objective_state
 from visrep.step import guarded_step
 from visrep.types import Batch
 from visrep.utils import autocast
@@ -239,19 +240,14 @@ class DQN:
         state = {key: getattr(self, key).state_dict() for key in ("encoder", "encoder_target", "q", "q_target",
                                                                    "q_opt")}
         state["updates"] = torch.tensor(self.updates)
-        if self.objective is not None:
-            state["objective"] = self.objective.state_dict()
-            state["objective_opt"] = self.objective_opt.state_dict() if self.objective_opt else {}
+        state.update(objective_state(self.objective, self.objective_opt))
         return state
 
     def load_state_dict(self, state: dict) -> None:
         for key in ("encoder", "encoder_target", "q", "q_target", "q_opt"):
             getattr(self, key).load_state_dict(state[key])
         self.updates = int(state["updates"])
-        if self.objective is not None:
-            self.objective.load_state_dict(state["objective"])
-            if self.objective_opt is not None:
-                self.objective_opt.load_state_dict(state["objective_opt"])
+        load_objective_state(self.objective, self.objective_opt, state)
 
 
 def make_dqn(cfg: DQNConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,

@@ -30,7 +30,7 @@ from visrep.agents.networks import SquashedGaussianActor, TwinQ, adam, evaluatin
 from visrep.agents.targets import soft_update_, td_target
 from visrep.encoders.pretrained import encoder_frozen, set_trainable_
 from visrep.errors import ConfigError, check_finite, check_sizes
-from visrep.objectives.step import objective_step
+from visrep.objectives.step import load_objective_state, objective_state, objective_step
 from visrep.step import clip_gradients, guarded_step, trainable_params
 from visrep.taps import read_taps
 from visrep.types import Batch
@@ -445,9 +445,7 @@ class SAC:
             "critic_opt": self.critic_opt.state_dict(), "actor_opt": self.actor_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(), "updates": self.updates,
         }
-        if self.objective is not None:
-            state["objective"] = self.objective.state_dict()
-            state["objective_opt"] = self.objective_opt.state_dict() if self.objective_opt else {}
+        state.update(objective_state(self.objective, self.objective_opt))
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -458,10 +456,7 @@ class SAC:
         for key in ("critic_opt", "actor_opt", "alpha_opt"):
             getattr(self, key).load_state_dict(state[key])
         self.updates = int(state.get("updates", 0))  # checkpoints before the counter: restart the cadence
-        if self.objective is not None:
-            self.objective.load_state_dict(state["objective"])
-            if self.objective_opt is not None:
-                self.objective_opt.load_state_dict(state["objective_opt"])
+        load_objective_state(self.objective, self.objective_opt, state)
 
 
 def make_sac(cfg: SACConfig, encoder: nn.Module, obs_shape: tuple, action_space, device,

@@ -52,3 +52,21 @@ def objective_step(objective: Objective, encoder: nn.Module, batch: Batch,
                                 clip="each" if clip_per_optimizer else "all"))
     objective.after_update(encoder)
     return metrics
+
+
+def objective_state(objective: nn.Module | None, optimizer: torch.optim.Optimizer | None) -> dict:
+    """A joint agent's objective entries for its checkpoint: ``objective`` and ``objective_opt`` (``{}``
+    for an objective without heads of its own to optimise); nothing without an objective."""
+    if objective is None:
+        return {}
+    return {"objective": objective.state_dict(), "objective_opt": optimizer.state_dict() if optimizer else {}}
+
+
+def load_objective_state(objective: nn.Module | None, optimizer: torch.optim.Optimizer | None,
+                         state: dict) -> None:
+    """The inverse of ``objective_state``, into the agent's own objective and its optimizer."""
+    if objective is None:
+        return
+    objective.load_state_dict(state["objective"])
+    if optimizer is not None:
+        optimizer.load_state_dict(state["objective_opt"])
