@@ -114,6 +114,33 @@ def test_byol_target_moves_only_by_ema_and_predictor_is_online_only():
                    for g in optimizers[1].param_groups for p in map(id, g["params"]))
 
 
+def test_byol_joint_pass_is_one_pass_of_2b_images_with_the_same_loss_where_batchnorm_is_frozen():
+    """objective.joint_pass: each network sees both views stacked once (byol-pytorch's forward); with
+    BatchNorm on running statistics (eval) that is the per-view loss exactly, in training BatchNorm's
+    statistics span both views and the loss moves; the gradient still reaches the encoder only online."""
+    def build(joint):
+        encoder = _encoder()
+        torch.manual_seed(1)
+        return encoder, make_byol(BYOLConfig(hidden_dim=16, projection_dim=8, joint_pass=joint), encoder,
+                                  OBS_SHAPE, (1,))
+
+    (enc_a, split), (enc_b, joint) = build(False), build(True)
+    sizes = []
+    joint.target_encoder.register_forward_hook(lambda m, args, out: sizes.append(args[0].shape[0]))
+    losses = {}
+    for train in (False, True):
+        for name, enc, byol in (("split", enc_a, split), ("joint", enc_b, joint)):
+            enc.train(train), byol.train(train)
+            torch.manual_seed(7)  # the same view draws
+            losses[name, train] = byol.loss(enc, _batch())[0]
+    assert sizes == [12, 12]  # one target pass over 2 x 6 images per call
+    torch.testing.assert_close(losses["joint", False], losses["split", False], rtol=1e-5, atol=1e-6)
+    assert abs(losses["joint", True].item() - losses["split", True].item()) > 1e-4
+    losses["joint", True].backward()
+    assert all(p.grad is not None for p in enc_b.parameters())
+    assert all(p.grad is None for p in joint.target_encoder.parameters())
+
+
 # ---------------------------------------------------------------- VICReg
 def test_vicreg_terms_by_hand_covariance_off_diagonal_and_variance_hinge():
     z_a = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]])  # mean 0, unbiased var 1, cov_01 = 0.5

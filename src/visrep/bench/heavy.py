@@ -30,6 +30,8 @@ QUICK = (
     ("aic_representation_resnet18_quarter", "aic/cartpole_swingup-aic-resnet18-quick", (), "representation"),
     ("dqn_resnet18_quarter", "vizdoom/medikit-dqn-quick", (), "update"),
     ("byol_resnet18_quarter", "imitation/pretrain-byol-cartpole_swingup-quick", (), "ssl"),
+    ("byol_resnet18_quarter_joint_pass", "imitation/pretrain-byol-cartpole_swingup-quick",
+     ("objective.joint_pass=true",), "ssl"),
 )
 PAPER = (
     ("sac_resnet18_paper", "aic/cartpole_swingup-sac-resnet18-quick",

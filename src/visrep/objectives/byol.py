@@ -36,6 +36,10 @@ class BYOLConfig:
     # soft_update_'s tau is the weight of the source, so tau = 1 - m (0.99 -> tau 0.01)
     momentum: float = 0.99
     lr: float = 1e-3
+    # one pass of each network over both views stacked (2B images: BatchNorm's statistics are over both,
+    # as byol-pytorch's forward concatenates them) instead of one pass per view (B each, the recorded runs);
+    # fewer, larger convolutions: faster where per-layer overheads dominate (docs/methods/ssl.md)
+    joint_pass: bool = False
 
     def __post_init__(self) -> None:
         check_view_set("byol", self.views)
@@ -67,9 +71,15 @@ class BYOL(Objective):
         """Symmetric BYOL loss on two views built here from the raw ``batch.obs`` (a caller's ``z`` is
         of neither view and is not used)."""
         view_a, view_b = self.views(batch.obs)
-        p = torch.stack([self.predictor(self.projector(encoder(v))) for v in (view_a, view_b)])
-        with torch.no_grad():  # stop-gradient: the target is a regression target only
-            z_target = torch.stack([self.target_projector(self.target_encoder(v)) for v in (view_a, view_b)])
+        if self.cfg.joint_pass:  # (2B, ...) through each network once, split back into (2, B, D)
+            both = torch.cat([view_a, view_b])
+            p = self.predictor(self.projector(encoder(both))).unflatten(0, (2, -1))
+            with torch.no_grad():  # stop-gradient: the target is a regression target only
+                z_target = self.target_projector(self.target_encoder(both)).unflatten(0, (2, -1))
+        else:
+            p = torch.stack([self.predictor(self.projector(encoder(v))) for v in (view_a, view_b)])
+            with torch.no_grad():
+                z_target = torch.stack([self.target_projector(self.target_encoder(v)) for v in (view_a, view_b)])
         with torch.autocast(p.device.type, enabled=False):  # the loss in fp32 even under bf16 autocast
             loss = byol_loss(p.float(), z_target.float())
         return loss, {"byol/loss": loss.item()}
