@@ -70,19 +70,20 @@ class BYOL(Objective):
     def loss(self, encoder: nn.Module, batch: Batch, z: Tensor | None = None) -> tuple[Tensor, dict[str, float]]:
         """Symmetric BYOL loss on two views built here from the raw ``batch.obs`` (a caller's ``z`` is
         of neither view and is not used)."""
-        view_a, view_b = self.views(batch.obs)
-        if self.cfg.joint_pass:  # (2B, ...) through each network once, split back into (2, B, D)
-            both = torch.cat([view_a, view_b])
-            p = self.predictor(self.projector(encoder(both))).unflatten(0, (2, -1))
-            with torch.no_grad():  # stop-gradient: the target is a regression target only
-                z_target = self.target_projector(self.target_encoder(both)).unflatten(0, (2, -1))
-        else:
-            p = torch.stack([self.predictor(self.projector(encoder(v))) for v in (view_a, view_b)])
-            with torch.no_grad():
-                z_target = torch.stack([self.target_projector(self.target_encoder(v)) for v in (view_a, view_b)])
+        views = self.views(batch.obs)
+        p = self._per_view(lambda v: self.predictor(self.projector(encoder(v))), *views)
+        with torch.no_grad():  # stop-gradient: the target is a regression target only
+            z_target = self._per_view(lambda v: self.target_projector(self.target_encoder(v)), *views)
         with torch.autocast(p.device.type, enabled=False):  # the loss in fp32 even under bf16 autocast
             loss = byol_loss(p.float(), z_target.float())
         return loss, {"byol/loss": loss.item()}
+
+    def _per_view(self, net, view_a: Tensor, view_b: Tensor) -> Tensor:
+        """``net`` on each view, stacked (2, B, D): one pass over the 2B images stacked with
+        ``joint_pass``, else one pass per view."""
+        if self.cfg.joint_pass:
+            return net(torch.cat([view_a, view_b])).unflatten(0, (2, -1))
+        return torch.stack([net(view_a), net(view_b)])
 
     def after_update(self, encoder: nn.Module) -> None:
         """target <- m target + (1 - m) online, for the encoder and the projector (buffers copied)."""

@@ -59,7 +59,8 @@ def objective_state(objective: nn.Module | None, optimizer: torch.optim.Optimize
     for an objective without heads of its own to optimise); nothing without an objective."""
     if objective is None:
         return {}
-    return {"objective": objective.state_dict(), "objective_opt": optimizer.state_dict() if optimizer else {}}
+    return {"objective": objective.state_dict(),
+            "objective_opt": optimizer.state_dict() if optimizer is not None else {}}
 
 
 def load_objective_state(objective: nn.Module | None, optimizer: torch.optim.Optimizer | None,
